@@ -1,0 +1,49 @@
+"""Write the built-in task files from Table 1 of the paper (degrees converted once, here).
+
+Usage: python scripts/write_task_files.py
+The tolerances, force limits and grasps are the simulated cells' settings,
+kept in TASK_SETTINGS below; Table 1 comes from taskpose/data/paper_tables.json.
+"""
+import json
+from pathlib import Path
+
+import numpy as np
+
+from taskpose.tasks import Task, save_task
+
+ROOT = Path(__file__).resolve().parents[1] / "src" / "taskpose" / "data"
+
+PARTS = {"task1": ("motor_cap_1", 1), "task2": ("motor_frame", 2), "task3": ("motor_cap_2", 3),
+         "task4": ("faceplate", 4)}
+
+# Per task: tau_t (m), tau_r (deg), f_max per stage (N), criterion.
+TASK_SETTINGS = {
+    "task1": dict(tau_t=1.0e-3, tau_r_deg=1.0, f_max=dict(grasp=150.0, carry=60.0, install=150.0),
+                  criterion="install_pose"),
+    "task2": dict(tau_t=1.0e-3, tau_r_deg=1.0, f_max=dict(grasp=150.0, carry=60.0, install=150.0),
+                  criterion="install_pose"),
+    "task3": dict(tau_t=1.0e-3, tau_r_deg=1.0, f_max=dict(grasp=150.0, carry=60.0, install=150.0),
+                  criterion="install_pose"),
+    "task4": dict(tau_t=0.05, tau_r_deg=45.0, f_max=dict(grasp=150.0, carry=60.0, install=150.0),
+                  criterion="in_container"),
+}
+
+
+def main():
+    tables = json.loads((ROOT / "paper_tables.json").read_text())
+    for name, row in tables["tasks"].items():
+        lim = np.array(row["limits"], dtype=float)
+        lim[3:] = np.deg2rad(lim[3:])
+        s = TASK_SETTINGS[name]
+        part, obj_id = PARTS[name]
+        task = Task(name=name, part=part, obj_id=obj_id, gripper="schunk_pgn100",
+                    T_model_grasp=np.eye(4), limits=lim, tau_t=s["tau_t"], tau_r=np.deg2rad(s["tau_r_deg"]),
+                    f_max=s["f_max"], criterion=s["criterion"], model=f"../models/{name}.npz",
+                    description=f"{row['part']}; {row.get('kind', 'installation')}; {row['gripper']}",
+                    notes="Sampling limits: Hietanen et al., Table 1.")
+        save_task(task, ROOT / "tasks" / f"{name}.json")
+        print("wrote", ROOT / "tasks" / f"{name}.json")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,8 @@
+"""taskpose: benchmark 6D object pose estimation by robotic task success.
+
+Implements Hietanen et al., "Object Pose Estimation in Robotics Revisited":
+a Nadaraya-Watson model of P(X=1|θ) over grasp displacements, the sampling
+procedure that collects its samples, and the evaluation of pose estimators
+by the success probability of the grasp they lead to.
+"""
+__version__ = "0.1.0"

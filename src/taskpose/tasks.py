@@ -1,0 +1,213 @@
+"""Task files: what a programmed grasp-and-assembly task is (DESIGN.md, Files).
+
+A task names its part and gripper, the canonical grasp ``T_model_grasp``,
+the sampling limits (paper Table 1; metres and radians), the installation
+tolerances τ_t, τ_r (paper eq. verif), the force limit per stage, its
+success criterion and the grasp symmetries under which the task is the same.
+The built-in tasks ``task1`` ... ``task4`` ship in ``taskpose/data/tasks``.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .files import atomic_write
+
+__all__ = ["AXES", "STAGES", "CRITERIA", "Task", "load_task", "save_task", "builtin_task_names",
+           "check_limits"]
+
+SCHEMA_VERSION = 1
+AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
+STAGES = ("grasp", "carry", "install")
+CRITERIA = ("install_pose", "in_container")
+
+
+def check_limits(limits, source="limits") -> np.ndarray:
+    """Validate sampling limits: a (6, 2) array, finite, low < 0 < high per axis.
+
+    The canonical grasp (θ = 0) must lie inside: the paper samples around it.
+    """
+    lim = np.asarray(limits, dtype=np.float64)
+    if lim.shape != (6, 2):
+        raise InputError(f"expected a (6, 2) array of [low, high] per axis, got shape {lim.shape}",
+                         path=source, field="limits")
+    for k, axis in enumerate(AXES):
+        lo, hi = lim[k]
+        if not (np.isfinite(lo) and np.isfinite(hi)):
+            raise InputError(f"non-finite limit {lim[k].tolist()}", path=source, field=f"limits.{axis}")
+        if not lo < hi:
+            raise InputError(f"low {lo} must be below high {hi}", path=source, field=f"limits.{axis}")
+        if not (lo <= 0.0 <= hi):
+            raise InputError(f"[{lo}, {hi}] must contain 0, the canonical grasp", path=source,
+                             field=f"limits.{axis}")
+        if k >= 3 and max(abs(lo), abs(hi)) > np.pi:
+            raise InputError(f"rotation limit beyond pi rad ({lim[k].tolist()}); are these degrees?",
+                             path=source, field=f"limits.{axis}")
+    return lim
+
+
+@dataclass(frozen=True)
+class Task:
+    """A programmed task of a robot cell.
+
+    Attributes
+    ----------
+    name : str
+    part : str, the part's name in ``taskpose.parts``
+    obj_id : int, the part's BOP object id
+    gripper : str
+    T_model_grasp : (4, 4) float, canonical grasp in the model frame
+    limits : (6, 2) float, sampling limits, metres and radians (paper Table 1)
+    tau_t : float, metres; tau_r : float, radians (paper eq. verif)
+    f_max : dict stage -> newtons (paper Sec. 3.2, Detection of failures)
+    criterion : "install_pose" or "in_container"
+    symmetries : (S, 4, 4) float, grasp transforms giving the same task (may be empty)
+    model : str or None, path of the fitted task model relative to the task file
+    description, notes : free text
+    """
+
+    name: str
+    part: str
+    obj_id: int
+    gripper: str
+    T_model_grasp: np.ndarray
+    limits: np.ndarray
+    tau_t: float
+    tau_r: float
+    f_max: dict
+    criterion: str = "install_pose"
+    symmetries: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
+    model: str | None = None
+    description: str = ""
+    notes: str = ""
+    path: str | None = None
+
+    def to_json(self) -> dict:
+        return {
+            "schema_version": SCHEMA_VERSION,
+            "name": self.name,
+            "description": self.description,
+            "part": self.part,
+            "obj_id": int(self.obj_id),
+            "gripper": self.gripper,
+            "T_model_grasp": np.asarray(self.T_model_grasp).tolist(),
+            "limits": {axis: [float(lo), float(hi)] for axis, (lo, hi) in zip(AXES, self.limits)},
+            "limits_units": {"tx": "m", "ty": "m", "tz": "m", "rx": "rad", "ry": "rad", "rz": "rad"},
+            "tau_t": float(self.tau_t),
+            "tau_r": float(self.tau_r),
+            "f_max": {stage: float(self.f_max[stage]) for stage in STAGES},
+            "criterion": self.criterion,
+            "symmetries": np.asarray(self.symmetries).reshape(-1, 4, 4).tolist(),
+            "model": self.model,
+            "notes": self.notes,
+        }
+
+    @property
+    def sha256(self) -> str:
+        """Hash of the task's content (not of its file's formatting)."""
+        blob = json.dumps(self.to_json(), sort_keys=True).encode()
+        return hashlib.sha256(blob).hexdigest()
+
+    def model_path(self) -> Path | None:
+        """Absolute path of the fitted model, when the task names one."""
+        if self.model is None:
+            return None
+        base = Path(self.path).parent if self.path else Path(".")
+        return (base / self.model).resolve()
+
+
+def _require(doc: dict, key: str, source):
+    if key not in doc:
+        raise InputError("missing field", path=source, field=key)
+    return doc[key]
+
+
+def task_from_json(doc: dict, source="task") -> Task:
+    """Build a Task from its JSON document, checking every field."""
+    if not isinstance(doc, dict):
+        raise InputError("a task file holds a JSON object", path=source)
+    version = _require(doc, "schema_version", source)
+    if version != SCHEMA_VERSION:
+        raise InputError(f"schema version {version} is not supported (this taskpose reads {SCHEMA_VERSION})",
+                         path=source, field="schema_version")
+    lim_doc = _require(doc, "limits", source)
+    if not isinstance(lim_doc, dict) or set(lim_doc) != set(AXES):
+        raise InputError(f"expected one [low, high] for each of {list(AXES)}", path=source, field="limits")
+    limits = check_limits([lim_doc[a] for a in AXES], source)
+    T = np.asarray(_require(doc, "T_model_grasp", source), dtype=np.float64)
+    from .se3 import is_rigid
+
+    if T.shape != (4, 4) or not is_rigid(T):
+        raise InputError("not a rigid 4x4 transform", path=source, field="T_model_grasp")
+    f_max = _require(doc, "f_max", source)
+    if not isinstance(f_max, dict) or set(f_max) != set(STAGES):
+        raise InputError(f"expected a force limit (N) for each stage {list(STAGES)}", path=source, field="f_max")
+    for stage, value in f_max.items():
+        if not (isinstance(value, (int, float)) and value > 0):
+            raise InputError(f"force limit must be a positive number of newtons, got {value!r}",
+                             path=source, field=f"f_max.{stage}")
+    tau_t, tau_r = float(_require(doc, "tau_t", source)), float(_require(doc, "tau_r", source))
+    for key, value in (("tau_t", tau_t), ("tau_r", tau_r)):
+        if not (np.isfinite(value) and value > 0):
+            raise InputError(f"must be positive, got {value}", path=source, field=key)
+    criterion = _require(doc, "criterion", source)
+    if criterion not in CRITERIA:
+        raise InputError(f"unknown criterion {criterion!r}; expected one of {list(CRITERIA)}", path=source,
+                         field="criterion")
+    sym = np.asarray(doc.get("symmetries", []), dtype=np.float64).reshape(-1, 4, 4)
+    if len(sym) and not is_rigid(sym).all():
+        raise InputError("every symmetry must be a rigid 4x4 transform", path=source, field="symmetries")
+    return Task(
+        name=str(_require(doc, "name", source)), part=str(_require(doc, "part", source)),
+        obj_id=int(_require(doc, "obj_id", source)), gripper=str(_require(doc, "gripper", source)),
+        T_model_grasp=T, limits=limits, tau_t=tau_t, tau_r=tau_r,
+        f_max={k: float(v) for k, v in f_max.items()}, criterion=criterion, symmetries=sym,
+        model=doc.get("model"), description=str(doc.get("description", "")), notes=str(doc.get("notes", "")),
+        path=None if source == "task" else str(source),
+    )
+
+
+def builtin_task_names() -> list[str]:
+    """Names of the tasks shipped with taskpose."""
+    folder = resources.files("taskpose") / "data" / "tasks"
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".json"))
+
+
+def load_task(name_or_path) -> Task:
+    """Load a task by built-in name (``task1``) or from a JSON file."""
+    text = str(name_or_path)
+    path = Path(text)
+    if not path.suffix and not path.exists():
+        builtin = resources.files("taskpose") / "data" / "tasks" / f"{text}.json"
+        if not builtin.is_file():
+            raise InputError(f"unknown task {text!r}; built-in tasks are {builtin_task_names()}, "
+                             "or give the path of a task file")
+        path = Path(str(builtin))
+    if not path.is_file():
+        raise InputError("task file not found", path=path)
+    try:
+        doc = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not valid JSON: {exc}", path=path) from None
+    return task_from_json(doc, source=path)
+
+
+def save_task(task: Task, path) -> None:
+    """Write a task file atomically."""
+    with atomic_write(path) as fh:
+        fh.write(dumps_compact(task.to_json()) + "\n")
+
+
+def dumps_compact(doc) -> str:
+    """JSON with indentation, but each innermost list of numbers on one line (matrices stay readable)."""
+    import re
+
+    text = json.dumps(doc, indent=2)
+    return re.sub(r"\[\s*([-+0-9.eE,\s]+?)\s*\]", lambda m: "[" + ", ".join(m.group(1).split()).replace(",,", ",") + "]",
+                  text)
