@@ -36,3 +36,59 @@ def test_make_executor():
     ex.close()
     with pytest.raises(ValueError):
         ProcessExecutor(0)
+
+
+def slow_draw(index_and_seed):
+    import time
+
+    time.sleep(0.05)
+    return draw(index_and_seed)
+
+
+@pytest.fixture(scope="module")
+def dask_local():
+    from taskpose.parallel import DaskExecutor
+
+    ex = DaskExecutor("local:2")
+    yield ex
+    ex.close()
+
+
+def test_dask_cluster_gives_the_same_results(dask_local):
+    items = [(k, 42) for k in range(30)]
+    with InProcessExecutor() as ex:
+        expected = dict(ex.map(draw, items, chunksize=4))
+    got = list(dask_local.map(draw, items, chunksize=4))
+    assert sorted(i for i, _ in got) == list(range(30))  # each item once
+    assert dict(got) == expected
+
+
+def test_dask_survives_a_killed_worker(dask_local):
+    import os
+    import signal
+    import threading
+
+    items = [(k, 5) for k in range(80)]
+    with InProcessExecutor() as ex:
+        expected = dict(ex.map(draw, items, chunksize=2))
+    pids = list(dask_local.client.run(os.getpid).values())
+    killer = threading.Timer(0.4, lambda: os.kill(pids[0], signal.SIGKILL))
+    killer.start()
+    got = list(dask_local.map(slow_draw, items, chunksize=2))
+    killer.join()
+    assert pids[0] not in dask_local.client.run(os.getpid).values()  # the kill happened
+    assert sorted(i for i, _ in got) == list(range(80))  # nothing lost, nothing twice
+    assert dict(got) == expected
+
+
+def test_unknown_scheduler():
+    with pytest.raises(ValueError, match="scheduler"):
+        make_executor(scheduler="http://nowhere")
+
+
+def test_auto_chunksize():
+    from taskpose.parallel import auto_chunksize
+
+    assert auto_chunksize(10_000, 2, 0.1) == 50      # 5 s of work per chunk
+    assert auto_chunksize(40, 2, 0.1) == 5           # at least 4 chunks per worker
+    assert auto_chunksize(1, 8, 1.0) == 1

@@ -5,8 +5,10 @@ index), never from the worker it lands on, so a run gives the same results
 in one process or many. Results stream back as they finish, as
 ``(index, result)`` pairs, so callers append them to crash-safe logs at once.
 
-A Dask cluster can stand behind the same interface (``scheduler=``); see
-``make_executor``.
+The same interface runs on a Dask distributed cluster (``scheduler=``, see
+``make_executor``): chunks become Dask tasks, a chunk lost with a dying worker
+is recomputed by the scheduler, and each finished chunk is delivered once, so
+the caller's append-only outputs get no duplicates.
 """
 from __future__ import annotations
 
@@ -20,7 +22,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["item_seed", "item_rng", "progress_bar", "Executor", "InProcessExecutor",
-           "ProcessExecutor", "make_executor", "default_workers"]
+           "ProcessExecutor", "DaskExecutor", "make_executor", "default_workers", "auto_chunksize"]
 
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 
@@ -180,13 +182,96 @@ class ProcessExecutor(Executor):
             self._pool = None
 
 
-def make_executor(workers: int | None = None, scheduler: str | None = None) -> Executor:
-    """The executor for ``--workers N`` (and, later, ``--scheduler``).
+class DaskExecutor(Executor):
+    """Chunks as tasks on a Dask distributed cluster.
 
-    ``workers=None`` uses every core; ``workers <= 1`` runs in process.
+    Parameters
+    ----------
+    scheduler : ``"tcp://HOST:8786"`` (an existing cluster: ``dask scheduler`` and
+        ``dask worker`` on each node) or ``"local:N"`` (start a LocalCluster of N
+        single-threaded worker processes on this machine)
+    retries : times a chunk whose function raised is retried; chunks lost with a
+        dead worker are recomputed by the scheduler itself
     """
-    if scheduler is not None:
-        raise NotImplementedError("Dask schedulers are not available yet; use --workers")
+
+    def __init__(self, scheduler: str, retries: int = 2):
+        from dask.distributed import Client, LocalCluster
+
+        self.scheduler = scheduler
+        self.retries = int(retries)
+        self._cluster = None
+        if scheduler.startswith("local:"):
+            try:
+                n = int(scheduler.split(":", 1)[1])
+            except ValueError:
+                raise ValueError(f"--scheduler local:N needs a worker count, got {scheduler!r}") from None
+            if n < 1:
+                raise ValueError(f"--scheduler local:N needs N >= 1, got {n}")
+            self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                         dashboard_address=":0", silence_logs=40)
+            self._client = Client(self._cluster)
+        elif scheduler.startswith(("tcp://", "tls://", "inproc://", "ws://", "wss://")):
+            self._client = Client(scheduler, timeout=30)
+        else:
+            raise ValueError(f"unknown scheduler {scheduler!r}: give tcp://HOST:PORT or local:N")
+        self._client.run(_limit_threads)
+        self.workers = max(1, sum(w.get("nthreads", 1) for w in self._client.scheduler_info()["workers"].values()))
+        print(f"dask: {self.workers} worker threads, dashboard {self._client.dashboard_link}", file=sys.stderr)
+
+    @property
+    def client(self):
+        return self._client
+
+    def _map_chunks(self, fn, chunks):
+        from dask.distributed import as_completed
+
+        # A bounded window of submitted chunks keeps memory flat for huge runs
+        # while keeping every worker busy.
+        window = 3 * self.workers
+        chunks = iter(chunks)
+        pending = as_completed()
+        n_pending = 0
+        for chunk in chunks:
+            pending.add(self._client.submit(_run_chunk, fn, chunk, pure=False, retries=self.retries))
+            n_pending += 1
+            if n_pending >= window:
+                break
+        for future in pending:
+            n_pending -= 1
+            result = future.result()
+            future.release()
+            chunk = next(chunks, None)
+            if chunk is not None:
+                pending.add(self._client.submit(_run_chunk, fn, chunk, pure=False, retries=self.retries))
+                n_pending += 1
+            yield result
+
+    def close(self) -> None:
+        self._client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+
+def auto_chunksize(n_items: int, workers: int, seconds_per_item: float, target_seconds: float = 5.0) -> int:
+    """Items per chunk: about ``target_seconds`` of work each, but at least 4 chunks per worker.
+
+    Seconds of work per task keep a scheduler's per-task overhead (milliseconds)
+    negligible; several chunks per worker keep the load balanced.
+    """
+    per_chunk = max(1, int(target_seconds / max(seconds_per_item, 1e-9)))
+    balanced = max(1, n_items // max(1, 4 * workers))
+    return max(1, min(per_chunk, balanced))
+
+
+def make_executor(workers: int | None = None, scheduler: str | None = None) -> Executor:
+    """The executor for ``--workers N`` / ``--scheduler ADDRESS``.
+
+    ``scheduler`` (``tcp://HOST:8786`` or ``local:N``) selects Dask and takes
+    precedence; otherwise ``workers=None`` uses every core and ``workers <= 1``
+    runs in process.
+    """
+    if scheduler:
+        return DaskExecutor(scheduler)
     n = default_workers() if workers is None else int(workers)
     if n <= 1:
         return InProcessExecutor()
