@@ -1,0 +1,284 @@
+"""Reading pose-estimation results: the BOP CSV and 4x4 text matrices per image.
+
+Every row is checked on its own; a bad row becomes a ``RowDefect`` (counted
+and reported with its reason) and never stops the reading of the others.
+
+BOP CSV (https://bop.felk.cvut.cz/challenges, "Format of results")::
+
+    scene_id,im_id,obj_id,score,R,t,time
+    1,3,2,0.87,r11 r12 r13 r21 ... r33,tx ty tz,0.31
+
+R row-major, t in MILLIMETRES, time in seconds (or -1). Inside taskpose the
+estimate is a (4, 4) ``T_sensor_model`` in metres.
+
+Matrix folders (the paper authors' format): one text file per image holding
+one or more 4x4 matrices (4 rows of 4 numbers each, METRES), best first;
+the file's relative path gives ``scene_id`` and ``im_id`` (and ``obj_id``) as
+its digit groups, e.g. ``000001/000005.txt``, ``1_5.txt`` or ``1_5_2.txt``.
+"""
+from __future__ import annotations
+
+import csv
+import re as _re
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["Estimate", "RowDefect", "Results", "read_results", "read_bop_csv", "read_matrix_folder",
+           "method_name", "DEFECT_KINDS", "BOP_COLUMNS"]
+
+BOP_COLUMNS = ("scene_id", "im_id", "obj_id", "score", "R", "t", "time")
+DEFECT_KINDS = ("columns", "id", "number", "nan", "rotation", "t_units", "parse")
+
+ROTATION_ATOL = 1e-3  # results are often written with 6 significant digits
+MIN_T_NORM_MM = 20.0  # no depth sensor sees an object within 2 cm: such a t is metres written as mm
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One pose estimate of one object in one image.
+
+    Attributes
+    ----------
+    scene_id, im_id, obj_id : int
+    score : float, higher is more confident
+    T_sensor_model : (4, 4) float, metres
+    time_s : float, seconds (-1 when unknown)
+    row : int, the line number in its file (1-based), for reports
+    """
+
+    scene_id: int
+    im_id: int
+    obj_id: int
+    score: float
+    T_sensor_model: np.ndarray
+    time_s: float = -1.0
+    row: int = 0
+
+    @property
+    def key(self):
+        return (self.scene_id, self.im_id, self.obj_id)
+
+
+@dataclass(frozen=True)
+class RowDefect:
+    """A row that could not be used, with why. ``kind`` is one of ``DEFECT_KINDS``."""
+
+    row: int
+    kind: str
+    message: str
+    text: str = ""
+
+
+@dataclass(frozen=True)
+class Results:
+    """The estimates of one method and the rows that were rejected."""
+
+    path: str
+    method: str
+    estimates: list = field(default_factory=list)
+    defects: list = field(default_factory=list)
+
+    def defect_counts(self) -> dict:
+        counts = Counter(d.kind for d in self.defects)
+        return {kind: counts.get(kind, 0) for kind in DEFECT_KINDS}
+
+
+def method_name(path) -> str:
+    """The method a results file names: BOP's ``METHOD_DATASET-SPLIT.csv`` gives METHOD, else the stem."""
+    stem = Path(path).name
+    for suffix in (".csv", ".txt"):
+        if stem.endswith(suffix):
+            stem = stem[: -len(suffix)]
+    m = _re.fullmatch(r"([^_]+)_[A-Za-z0-9]+-[A-Za-z0-9]+", stem)
+    return m.group(1) if m else stem
+
+
+def _rotation_checked(R):
+    """(3, 3) rotation from 9 values, or a reason why it is not one.
+
+    Deviations below ``ROTATION_ATOL`` (rounding in the file) are projected
+    to the nearest rotation (SVD), so later metrics see an exact rotation.
+    """
+    U, s, Vt = np.linalg.svd(R)
+    dev = np.abs(R @ R.T - np.eye(3)).max()
+    det = np.linalg.det(R)
+    if dev > ROTATION_ATOL or det <= 0:
+        return None, f"R is not a rotation (max |R Rᵀ − I| = {dev:.3g}, det = {det:.3g})"
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    return U @ D @ Vt, None
+
+
+def _numbers(text, n, what):
+    parts = text.split()
+    if len(parts) != n:
+        raise ValueError(f"{what}: expected {n} space-separated numbers, got {len(parts)}")
+    return np.array([float(v) for v in parts])
+
+
+def read_bop_csv(path, method=None, min_t_norm_mm=MIN_T_NORM_MM) -> Results:
+    """Read a BOP results CSV, checking every row.
+
+    Parameters
+    ----------
+    path : path of the CSV
+    method : name of the method, default from the file name (``method_name``)
+    min_t_norm_mm : float
+        Translations shorter than this (mm) are rejected as ``t_units``:
+        most likely metres written where BOP wants millimetres.
+
+    Returns
+    -------
+    Results, whose ``defects`` list every rejected row with its kind:
+    ``columns`` (wrong column count), ``id`` (scene/image/object id not a
+    non-negative integer), ``number`` (unparsable number), ``nan`` (NaN or
+    infinite value), ``rotation`` (R not a rotation), ``t_units`` (t likely in
+    metres).
+
+    Raises
+    ------
+    InputError if the file is missing, empty or has no BOP header.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("results file not found", path=path)
+    method = method or method_name(path)
+    estimates, defects = [], []
+    with open(path, newline="", encoding="utf-8", errors="replace") as fh:
+        reader = csv.reader(fh)
+        header = None
+        for lineno, cells in enumerate(reader, 1):
+            if not cells or not "".join(cells).strip() or cells[0].lstrip().startswith("#"):
+                continue
+            if header is None:
+                names = [c.strip() for c in cells]
+                if names[:6] != list(BOP_COLUMNS[:6]):
+                    raise InputError(f"expected the BOP header {','.join(BOP_COLUMNS)}, got {','.join(names)}",
+                                     path=path, row=lineno)
+                header = names
+                continue
+            text = ",".join(cells)
+            if [c.strip() for c in cells] == header:
+                continue  # a header repeated by concatenated files
+            est, defect = _parse_bop_row(cells, len(header), lineno, text, min_t_norm_mm)
+            if defect is not None:
+                defects.append(defect)
+            else:
+                estimates.append(est)
+    if header is None:
+        raise InputError("empty results file (no BOP header)", path=path)
+    return Results(str(path), method, estimates, defects)
+
+
+def _parse_bop_row(cells, n_columns, lineno, text, min_t_norm_mm):
+    def bad(kind, message):
+        return None, RowDefect(lineno, kind, message, text[:200])
+
+    if len(cells) not in (n_columns, 6):
+        return bad("columns", f"expected {n_columns} columns, got {len(cells)}")
+    ids = []
+    for name, cell in zip(BOP_COLUMNS[:3], cells[:3]):
+        try:
+            value = int(cell.strip())
+        except ValueError:
+            return bad("id", f"field '{name}': not an integer: {cell.strip()!r}")
+        if value < 0:
+            return bad("id", f"field '{name}': negative id {value}")
+        ids.append(value)
+    try:
+        score = float(cells[3])
+        R = _numbers(cells[4], 9, "R").reshape(3, 3)
+        t_mm = _numbers(cells[5], 3, "t")
+        time_s = float(cells[6]) if len(cells) > 6 and cells[6].strip() else -1.0
+    except ValueError as exc:
+        return bad("number", str(exc))
+    values = np.concatenate([[score, time_s], R.ravel(), t_mm])
+    if not np.isfinite(values).all():
+        names = ["score", "time"] + [f"R{i}{j}" for i in range(1, 4) for j in range(1, 4)] + ["tx", "ty", "tz"]
+        where = [n for n, v in zip(names, values) if not np.isfinite(v)]
+        return bad("nan", f"non-finite value in {', '.join(where)}")
+    R, why = _rotation_checked(R)
+    if R is None:
+        return bad("rotation", why)
+    norm = float(np.linalg.norm(t_mm))
+    if norm < min_t_norm_mm:
+        return bad("t_units", f"|t| = {norm:.4g} mm is closer than any sensor sees; "
+                              "t is likely in metres (BOP results store mm)")
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = t_mm / 1000.0
+    return Estimate(ids[0], ids[1], ids[2], score, T, time_s, lineno), None
+
+
+def read_matrix_folder(path, method=None, obj_id=None) -> Results:
+    """Read 4x4 text matrices (metres), one file per image (the paper authors' format).
+
+    Parameters
+    ----------
+    path : a folder of ``.txt`` files (searched recursively)
+    method : name of the method, default the folder's name
+    obj_id : int, the object of every file whose path holds no third digit group
+
+    Each file holds k >= 1 matrices (4 k rows of 4 numbers; blank and ``#``
+    lines ignored), best first: the i-th gets the score 1 / i. A file
+    whose matrices do not parse, or with a non-rotation or NaN matrix,
+    becomes a defect; the other matrices of the file are still read.
+    """
+    root = Path(path)
+    if not root.is_dir():
+        raise InputError("results folder not found", path=root)
+    method = method or root.name
+    estimates, defects = [], []
+    files = sorted(p for p in root.rglob("*.txt") if p.is_file())
+    if not files:
+        raise InputError("no .txt matrix files in the folder", path=root)
+    for index, file in enumerate(files, 1):
+        rel = file.relative_to(root).with_suffix("").as_posix()
+        digits = [int(d) for d in _re.findall(r"\d+", rel)]
+        if len(digits) not in (2, 3) or (len(digits) == 2 and obj_id is None):
+            defects.append(RowDefect(index, "id", f"{rel}: the path must give scene_id and im_id "
+                                     f"(and obj_id unless one is given for all files)", rel))
+            continue
+        scene_id, im_id = digits[0], digits[1]
+        oid = digits[2] if len(digits) == 3 else int(obj_id)
+        try:
+            rows = [line.split() for line in file.read_text(errors="replace").splitlines()
+                    if line.strip() and not line.lstrip().startswith("#")]
+            if not rows or any(len(r) != 4 for r in rows) or len(rows) % 4:
+                raise ValueError(f"expected 4 k rows of 4 numbers, got {len(rows)} rows of "
+                                 f"{sorted({len(r) for r in rows})} values")
+            mats = np.array([[float(v) for v in r] for r in rows]).reshape(-1, 4, 4)
+        except ValueError as exc:
+            defects.append(RowDefect(index, "columns" if "expected" in str(exc) else "number",
+                                     f"{rel}: {exc}", rel))
+            continue
+        for k, T in enumerate(mats):
+            if not np.isfinite(T).all():
+                defects.append(RowDefect(index, "nan", f"{rel}: matrix {k + 1} has non-finite values", rel))
+                continue
+            R, why = _rotation_checked(T[:3, :3])
+            if R is None or np.abs(T[3] - [0, 0, 0, 1]).max() > ROTATION_ATOL:
+                defects.append(RowDefect(index, "rotation", f"{rel}: matrix {k + 1}: {why or 'last row not 0 0 0 1'}",
+                                         rel))
+                continue
+            if np.linalg.norm(T[:3, 3]) > 20.0:
+                defects.append(RowDefect(index, "t_units", f"{rel}: matrix {k + 1}: |t| = "
+                                         f"{np.linalg.norm(T[:3, 3]):.4g} m; likely millimetres, this format is metres",
+                                         rel))
+                continue
+            Tc = np.eye(4)
+            Tc[:3, :3], Tc[:3, 3] = R, T[:3, 3]
+            estimates.append(Estimate(scene_id, im_id, oid, 1.0 / (k + 1), Tc, -1.0, index))
+    return Results(str(root), method, estimates, defects)
+
+
+def read_results(path, method=None, obj_id=None) -> Results:
+    """Read results from a BOP CSV file or a folder of 4x4 matrices (see the module docstring)."""
+    p = Path(path)
+    if p.is_dir():
+        return read_matrix_folder(p, method=method, obj_id=obj_id)
+    return read_bop_csv(p, method=method)
