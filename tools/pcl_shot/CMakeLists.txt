@@ -1,0 +1,8 @@
+cmake_minimum_required(VERSION 3.16)
+project(pcl_shot CXX)
+find_package(PCL 1.13 REQUIRED COMPONENTS common features search kdtree)
+add_executable(pcl_shot pcl_shot.cpp)
+target_include_directories(pcl_shot PRIVATE ${PCL_INCLUDE_DIRS})
+target_compile_definitions(pcl_shot PRIVATE ${PCL_DEFINITIONS})
+target_link_libraries(pcl_shot ${PCL_LIBRARIES})
+set_target_properties(pcl_shot PROPERTIES CXX_STANDARD 17)
