@@ -1,1 +1,8 @@
-"""taskpose.parts."""
+"""taskpose.parts: procedural CAD of the four parts, their fixtures and the gripper.
+
+One source of geometry for the simulation (``taskpose.sim``) and the dataset's
+rendering. See :mod:`taskpose.parts.catalog` for the model-frame convention.
+"""
+from .catalog import OBJ_IDS, PART_NAMES, export_ply, part_color, part_mass, part_mesh, part_spec
+
+__all__ = ["PART_NAMES", "OBJ_IDS", "part_mesh", "part_color", "part_mass", "part_spec", "export_ply"]
