@@ -1,0 +1,253 @@
+"""The estimator interface, its result type and the registry of methods.
+
+Every pose estimator of taskpose is an ``Estimator``: parameters are keyword
+arguments of ``__init__`` (stored, never validated there), ``fit(model)`` is
+called once per object (descriptors, tables), ``estimate(scene)`` once per
+image. Estimators are found by name (``ransac nnsr hg st gc si ppf fpfh``),
+by ``module:Class``, or through the entry-point group ``taskpose.estimators``
+of installed plugins.
+"""
+from __future__ import annotations
+
+import importlib
+import inspect
+import time
+from dataclasses import dataclass, field
+from importlib import metadata
+
+import numpy as np
+
+from ..cloud import PointCloud
+from ..errors import InputError
+
+__all__ = ["PoseEstimate", "Estimator", "EstimationError", "get_estimator", "available_estimators",
+           "register_estimator", "estimator_class", "ENTRY_POINT_GROUP", "model_diameter"]
+
+ENTRY_POINT_GROUP = "taskpose.estimators"
+
+# The built-in methods, imported on first use (OpenCV and Open3D load slowly).
+_BUILTIN = {
+    "ransac": "taskpose.estimators.ransac:RansacEstimator",
+    "nnsr": "taskpose.estimators.nnsr:NnsrEstimator",
+    "hg": "taskpose.estimators.hough:HoughEstimator",
+    "st": "taskpose.estimators.spectral:SpectralEstimator",
+    "gc": "taskpose.estimators.geometric_consistency:GeometricConsistencyEstimator",
+    "si": "taskpose.estimators.search_of_inliers:SearchOfInliersEstimator",
+    "ppf": "taskpose.estimators.ppf:PpfEstimator",
+    "fpfh": "taskpose.estimators.fpfh:FpfhEstimator",
+}
+_REGISTERED: dict[str, type] = {}
+
+
+class EstimationError(RuntimeError):
+    """The method could not produce a pose for this input; the message is the reason."""
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    """The result of one ``Estimator.estimate`` call.
+
+    Attributes
+    ----------
+    T_sensor_model : (4, 4) float64, metres, or None when no pose was found
+    score : float, higher is more confident (method-specific scale, documented per method)
+    time_s : float, wall time of the estimate in seconds (features included when computed)
+    extras : dict, method-specific diagnostics (inlier counts, ICP fitness, ...)
+    failure : str or None, the reason when no pose was found
+    """
+
+    T_sensor_model: np.ndarray | None
+    score: float = 0.0
+    time_s: float = 0.0
+    extras: dict = field(default_factory=dict)
+    failure: str | None = None
+
+    @classmethod
+    def failed(cls, reason: str, time_s: float = 0.0, **extras) -> "PoseEstimate":
+        """A result without a pose."""
+        return cls(None, 0.0, float(time_s), dict(extras), str(reason))
+
+    @property
+    def ok(self) -> bool:
+        return self.T_sensor_model is not None and self.failure is None
+
+
+def model_diameter(points: np.ndarray, max_points: int = 2000) -> float:
+    """Largest distance between two model points (metres), exact on a subsample.
+
+    Parameters
+    ----------
+    points : (N, 3) float, metres
+    max_points : points kept (evenly strided) before the O(n^2) search
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if len(pts) < 2:
+        return 0.0
+    if len(pts) > max_points:
+        pts = pts[np.linspace(0, len(pts) - 1, max_points).astype(int)]
+    from scipy.spatial import ConvexHull, QhullError
+    try:
+        pts = pts[ConvexHull(pts).vertices]  # the farthest pair lies on the hull
+    except (QhullError, ValueError):
+        pass
+    d2 = ((pts[:, None, :] - pts[None, :, :]) ** 2).sum(-1)
+    return float(np.sqrt(d2.max()))
+
+
+class Estimator:
+    """Base class of every pose estimator.
+
+    Subclasses define a keyword-only ``__init__`` that stores its arguments as
+    attributes of the same name (no work there), ``_fit(model, info)`` and
+    ``_estimate(scene, rng)``. ``fit`` and ``estimate`` wrap them with input
+    checks and timing, and turn an ``EstimationError`` into a failed
+    ``PoseEstimate``.
+
+    Parameters common to all methods
+    --------------------------------
+    seed : int or None, seed of the method's random choices (same seed, same result)
+    """
+
+    name: str = ""
+    min_model_points: int = 10
+
+    def get_params(self) -> dict:
+        """The constructor arguments and their current values."""
+        sig = inspect.signature(type(self).__init__)
+        return {k: getattr(self, k) for k, p in sig.parameters.items()
+                if k != "self" and p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)}
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
+        return f"{type(self).__name__}({args})"
+
+    # ----------------------------------------------------------------- fit
+    def fit(self, model: PointCloud, *, diameter: float | None = None, **info) -> "Estimator":
+        """Learn what the method needs about one object.
+
+        Parameters
+        ----------
+        model : PointCloud in the model frame, metres (normals used when present)
+        diameter : object diameter in metres (BOP ``models_info``); computed when None
+        **info : other model information (symmetries, obj_id, ...), kept in ``info_``
+        """
+        if not isinstance(model, PointCloud):
+            raise InputError(f"model must be a PointCloud, got {type(model).__name__}", field="model")
+        pts = model.points
+        finite = np.isfinite(pts).all(axis=1)
+        if not finite.all():
+            model = model.select(finite)
+        if len(model) < self.min_model_points:
+            raise InputError(f"model has {len(model)} valid points, at least {self.min_model_points} needed",
+                             field="model")
+        d = model_diameter(model.points) if diameter is None else float(diameter)
+        if not np.isfinite(d) or d <= 0:
+            raise InputError(f"model diameter must be > 0, got {d}", field="diameter")
+        self.diameter_ = d
+        self.info_ = dict(info)
+        self._fit(model)
+        self.fitted_ = True
+        return self
+
+    def _fit(self, model: PointCloud) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _check_fitted(self) -> None:
+        if not getattr(self, "fitted_", False):
+            raise RuntimeError(f"{type(self).__name__} is not fitted: call fit(model) first")
+
+    # ------------------------------------------------------------ estimate
+    def estimate(self, scene: PointCloud) -> PoseEstimate:
+        """The pose of the fitted object in ``scene``.
+
+        Parameters
+        ----------
+        scene : PointCloud in the sensor frame, metres (the whole image, or a crop)
+
+        Returns
+        -------
+        PoseEstimate ; a failed one (``T_sensor_model=None``, ``failure`` set) when
+        the scene has too few valid points or the method finds nothing.
+        """
+        self._check_fitted()
+        t0 = time.perf_counter()
+        finite = np.isfinite(scene.points).all(axis=1) & (np.abs(scene.points).sum(axis=1) > 0)
+        if finite.sum() < 3:
+            return PoseEstimate.failed("scene has no valid depth", time.perf_counter() - t0)
+        if not finite.all():
+            scene = scene.select(finite)
+        rng = np.random.default_rng(getattr(self, "seed", None))
+        try:
+            T, score, extras = self._estimate(scene, rng)
+        except EstimationError as exc:
+            return PoseEstimate.failed(str(exc), time.perf_counter() - t0)
+        return PoseEstimate(np.asarray(T, dtype=np.float64), float(score), time.perf_counter() - t0, extras)
+
+    def _estimate(self, scene: PointCloud, rng: np.random.Generator):  # pragma: no cover - abstract
+        """Return ``(T_sensor_model (4,4), score, extras)`` or raise ``EstimationError``."""
+        raise NotImplementedError
+
+
+# ------------------------------------------------------------------ registry
+def register_estimator(name: str, cls: type) -> None:
+    """Make ``cls`` available as ``name`` in this process (tests, notebooks)."""
+    _REGISTERED[str(name)] = cls
+
+
+def _entry_points() -> dict:
+    try:
+        eps = metadata.entry_points(group=ENTRY_POINT_GROUP)
+    except TypeError:  # pragma: no cover - Python < 3.10
+        eps = metadata.entry_points().get(ENTRY_POINT_GROUP, [])
+    return {ep.name: ep for ep in eps}
+
+
+def available_estimators() -> list[str]:
+    """Names accepted by ``get_estimator``: built-ins, registered classes and plugins."""
+    return sorted(set(_BUILTIN) | set(_REGISTERED) | set(_entry_points()))
+
+
+def _load_spec(spec: str) -> type:
+    module_name, _, attr = spec.partition(":")
+    if not module_name or not attr:
+        raise InputError(f"expected 'module:Class', got {spec!r}", field="method")
+    try:
+        obj = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise InputError(f"cannot import module {module_name!r}: {exc}", field="method") from exc
+    for part in attr.split("."):
+        try:
+            obj = getattr(obj, part)
+        except AttributeError as exc:
+            raise InputError(f"module {module_name!r} has no attribute {attr!r}", field="method") from exc
+    return obj
+
+
+def estimator_class(name_or_spec: str) -> type:
+    """The class behind a registry name or a ``module:Class`` spec."""
+    name = str(name_or_spec)
+    if name in _REGISTERED:
+        return _REGISTERED[name]
+    if name in _BUILTIN:
+        return _load_spec(_BUILTIN[name])
+    eps = _entry_points()
+    if name in eps:
+        return eps[name].load()
+    if ":" in name:
+        return _load_spec(name)
+    raise InputError(f"unknown estimator {name!r}; available: {', '.join(available_estimators())}, "
+                     "or module:Class", field="method")
+
+
+def get_estimator(name_or_spec: str, **params):
+    """An unfitted estimator by name (``ransac``, ...) or ``module:Class``, with ``params``.
+
+    Plugins need not subclass ``Estimator``: any class with ``fit(model, **info)``
+    and ``estimate(scene) -> PoseEstimate`` (or a (4, 4) matrix) is accepted by
+    ``run_estimation``.
+    """
+    cls = estimator_class(name_or_spec)
+    try:
+        return cls(**params)
+    except TypeError as exc:
+        raise InputError(f"bad parameters for {name_or_spec}: {exc}", field="params") from exc

@@ -1,0 +1,154 @@
+"""Rigid fits shared by every method: least squares (Kabsch/Umeyama) and RANSAC over correspondences."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["rigid_fit", "rigid_fit_batch", "RansacResult", "ransac_rigid", "residuals"]
+
+
+def rigid_fit(src, dst, weights=None) -> np.ndarray:
+    """Least-squares rigid transform with ``dst ~ R @ src + t`` (Arun 1987, Umeyama 1991 without scale).
+
+    Parameters
+    ----------
+    src, dst : (N, 3) float, N >= 3 (metres)
+    weights : (N,) float >= 0 or None
+
+    Returns
+    -------
+    T : (4, 4) float64, maps src coordinates to dst coordinates
+    """
+    src = np.asarray(src, dtype=np.float64)
+    dst = np.asarray(dst, dtype=np.float64)
+    if src.shape != dst.shape or src.ndim != 2 or src.shape[1] != 3:
+        raise ValueError(f"rigid_fit: expected two (N, 3) arrays, got {src.shape} and {dst.shape}")
+    w = np.ones(len(src)) if weights is None else np.asarray(weights, dtype=np.float64)
+    return rigid_fit_batch(src[None], dst[None], w[None])[0]
+
+
+def rigid_fit_batch(src, dst, weights=None) -> np.ndarray:
+    """``rigid_fit`` over a batch: src, dst (B, n, 3), weights (B, n) or None -> (B, 4, 4)."""
+    src = np.asarray(src, dtype=np.float64)
+    dst = np.asarray(dst, dtype=np.float64)
+    if weights is None:
+        w = np.ones(src.shape[:2])
+    else:
+        w = np.asarray(weights, dtype=np.float64)
+    wsum = np.maximum(w.sum(axis=1, keepdims=True), 1e-300)
+    wn = (w / wsum)[..., None]
+    cs = (wn * src).sum(axis=1)
+    cd = (wn * dst).sum(axis=1)
+    H = np.einsum("bni,bnj->bij", wn * (src - cs[:, None]), dst - cd[:, None])
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(np.einsum("bij,bjk->bik", U, Vt)))
+    d[d == 0] = 1.0
+    D = np.zeros_like(H)
+    D[:, 0, 0] = 1.0
+    D[:, 1, 1] = 1.0
+    D[:, 2, 2] = d  # reflection guard
+    R = np.einsum("bji,bjk,blk->bil", Vt, D, U)  # V D U^T
+    T = np.tile(np.eye(4), (len(src), 1, 1))
+    T[:, :3, :3] = R
+    T[:, :3, 3] = cd - np.einsum("bij,bj->bi", R, cs)
+    return T
+
+
+def residuals(T, src, dst) -> np.ndarray:
+    """Euclidean residuals ``|R src + t - dst|``: T (4,4) -> (N,), or (B,4,4) -> (B,N)."""
+    T = np.asarray(T)
+    if T.ndim == 2:
+        return np.linalg.norm(src @ T[:3, :3].T + T[:3, 3] - dst, axis=1)
+    moved = np.einsum("bij,nj->bni", T[:, :3, :3], src) + T[:, None, :3, 3]
+    return np.linalg.norm(moved - dst[None], axis=2)
+
+
+@dataclass(frozen=True)
+class RansacResult:
+    """Best hypothesis of ``ransac_rigid``.
+
+    T : (4, 4) float64 or None ; inliers : (N,) bool ; iterations : hypotheses drawn
+    """
+
+    T: np.ndarray | None
+    inliers: np.ndarray
+    iterations: int
+
+    @property
+    def n_inliers(self) -> int:
+        return int(self.inliers.sum())
+
+
+def ransac_rigid(src, dst, threshold: float, *, max_iterations: int = 1000, rng=None,
+                 confidence: float | None = 0.99, refit: bool = True, batch: int = 128,
+                 samples=None) -> RansacResult:
+    """RANSAC over correspondences (Fischler & Bolles 1981): 3-point rigid hypotheses, inliers within ``threshold``.
+
+    Parameters
+    ----------
+    src, dst : (N, 3) float, matched points (model, scene), metres
+    threshold : inlier distance, metres (``d_RANSAC``)
+    max_iterations : hypotheses at most (``N_RANSAC``)
+    rng : numpy Generator, int or None
+    confidence : stop early once a better hypothesis is this unlikely (PCL's adaptive
+        stopping); None draws all ``max_iterations``
+    refit : re-estimate the best hypothesis on all its inliers (least squares), then
+        recount them once with the refitted pose
+    batch : hypotheses evaluated per vectorised step
+    samples : (H, 3) int or None, fixed minimal samples instead of random ones (tests)
+
+    Returns
+    -------
+    RansacResult ; ``T`` None when N < 3.
+    """
+    src = np.asarray(src, dtype=np.float64)
+    dst = np.asarray(dst, dtype=np.float64)
+    n = len(src)
+    if n < 3:
+        return RansacResult(None, np.zeros(n, bool), 0)
+    rng = np.random.default_rng(rng)
+    best_count, best_T, best_cost = -1, None, np.inf
+    drawn, needed = 0, max_iterations
+    while drawn < min(needed, max_iterations):
+        b = min(batch, max_iterations - drawn)
+        if samples is not None:
+            idx = np.asarray(samples[drawn:drawn + b])
+            if len(idx) == 0:
+                break
+            b = len(idx)
+        else:
+            idx = _three_distinct(rng, n, b)
+        drawn += b
+        Ts = rigid_fit_batch(src[idx], dst[idx])
+        res = residuals(Ts, src, dst)
+        inl = res < threshold
+        counts = inl.sum(axis=1)
+        cost = np.where(inl, res, threshold).sum(axis=1)  # tie-break: MSAC cost
+        k = int(np.lexsort((cost, -counts))[0])
+        if counts[k] > best_count or (counts[k] == best_count and cost[k] < best_cost):
+            best_count, best_T, best_cost = int(counts[k]), Ts[k], float(cost[k])
+            if confidence is not None and samples is None:
+                frac = best_count / n
+                p_good = max(frac ** 3, 1e-12)
+                needed = int(np.ceil(np.log(1 - confidence) / np.log1p(-min(p_good, 1 - 1e-12))))
+    inliers = residuals(best_T, src, dst) < threshold
+    T = best_T
+    if refit and inliers.sum() >= 3:
+        T2 = rigid_fit(src[inliers], dst[inliers])
+        inl2 = residuals(T2, src, dst) < threshold
+        if inl2.sum() >= inliers.sum():
+            T, inliers = T2, inl2
+    return RansacResult(T, inliers, drawn)
+
+
+def _three_distinct(rng: np.random.Generator, n: int, b: int) -> np.ndarray:
+    """(b, 3) indices in [0, n), distinct within each row."""
+    i = rng.integers(0, n, size=b)
+    j = rng.integers(0, n - 1, size=b)
+    j = j + (j >= i)
+    lo, hi = np.minimum(i, j), np.maximum(i, j)
+    k = rng.integers(0, n - 2, size=b)
+    k = k + (k >= lo)
+    k = k + (k >= hi)
+    return np.stack([i, j, k], axis=1)

@@ -1,0 +1,135 @@
+"""ST: the spectral technique of Leordeanu & Hebert 2005, with the paper's rigidity affinity (eq. rigid)."""
+from __future__ import annotations
+
+import numpy as np
+
+from .base import EstimationError
+from .kabsch import residuals, rigid_fit
+from .ransac import _resolution
+from .stage import CorrespondenceEstimator
+
+__all__ = ["SpectralEstimator", "rigidity_affinity", "principal_eigenvector", "spectral_select"]
+
+
+def rigidity_affinity(src, dst, descriptor_similarity=None, min_affinity: float = 0.8) -> np.ndarray:
+    """The affinity matrix M of the paper's eq. (rigid).
+
+    M_ij = min(|x_i - x_j| / |x'_i - x'_j|, |x'_i - x'_j| / |x_i - x_j|) for i != j,
+    set to 0 below ``min_affinity`` (and where a distance is zero); M_ii is the
+    descriptor similarity of correspondence i (1 when not given).
+
+    Parameters
+    ----------
+    src, dst : (N, 3) float, model and scene points (metres)
+    descriptor_similarity : (N,) float in [0, 1] or None
+
+    Returns
+    -------
+    M : (N, N) float32, symmetric, non-negative
+    """
+    src = np.asarray(src, dtype=np.float64)
+    dst = np.asarray(dst, dtype=np.float64)
+    dm = np.sqrt(((src[:, None] - src[None]) ** 2).sum(-1))
+    ds = np.sqrt(((dst[:, None] - dst[None]) ** 2).sum(-1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        M = np.minimum(dm / ds, ds / dm)
+    M = np.nan_to_num(M, nan=0.0, posinf=0.0)
+    M[M < min_affinity] = 0.0
+    np.fill_diagonal(M, 1.0 if descriptor_similarity is None else np.asarray(descriptor_similarity))
+    return M.astype(np.float32)
+
+
+def principal_eigenvector(M, *, tol: float = 1e-7, max_iter: int = 500) -> np.ndarray:
+    """Principal eigenvector of a non-negative symmetric matrix by power iteration, (N,) >= 0, unit norm.
+
+    The start vector is uniform, so the result is deterministic.
+    """
+    n = M.shape[0]
+    v = np.full(n, 1.0 / np.sqrt(n), dtype=np.float64)
+    Mf = np.asarray(M, dtype=np.float32)
+    for _ in range(max_iter):
+        w = (Mf @ v.astype(np.float32)).astype(np.float64)
+        norm = np.linalg.norm(w)
+        if norm == 0:
+            return np.zeros(n)
+        w /= norm
+        if np.abs(w - v).max() < tol:
+            v = w
+            break
+        v = w
+    return np.abs(v)
+
+
+def spectral_select(M, v, scene_index, model_index, eps: float = 1e-9) -> np.ndarray:
+    """Greedy inlier selection of Leordeanu & Hebert 2005 on the eigenvector ``v``.
+
+    Repeatedly accept the remaining correspondence with the largest v_i, then
+    remove it and every remaining correspondence in conflict with it: one that
+    shares its scene or model point (the one-to-one constraint) or has zero
+    affinity with it (incompatible with the accepted set); stop when the
+    largest remaining v_i is 0 or nothing remains.
+
+    Returns the accepted indices in acceptance order.
+    """
+    alive = np.ones(len(v), dtype=bool)
+    chosen = []
+    scene_index = np.asarray(scene_index)
+    model_index = np.asarray(model_index)
+    while alive.any():
+        cand = np.where(alive, v, -1.0)
+        i = int(np.argmax(cand))
+        if cand[i] <= eps:
+            break
+        chosen.append(i)
+        conflict = (scene_index == scene_index[i]) | (model_index == model_index[i]) | (M[i] <= 0)
+        alive &= ~conflict
+    return np.asarray(chosen, dtype=np.int64)
+
+
+class SpectralEstimator(CorrespondenceEstimator):
+    """ST: principal eigenvector of the rigidity affinity matrix, greedy selection with conflict removal.
+
+    Leordeanu & Hebert 2005 ("A spectral technique for correspondence problems
+    using pairwise constraints", ICCV) as the paper describes it: the pairwise
+    affinity is the rigidity ratio of eq. (rigid), zero below
+    ``min_affinity``; the diagonal is the descriptor similarity
+    1 - d_i / max(d); the principal eigenvector is computed once; inliers are
+    accepted greedily by eigenvector value, removing conflicting
+    correspondences, until the value is zero or none remain. The pose is the
+    least-squares fit to the accepted set. Departure: L&H's affinity is a
+    Gaussian of the distance difference; the paper's ratio replaces it.
+
+    Parameters
+    ----------
+    min_affinity : float in (0, 1), affinities below it are set to zero
+    seed : int or None (unused; deterministic)
+    voxel, keypoint_voxel, support_radius, max_correspondences, describe_fn, match_fn : the feature stage
+
+    The score is the number of accepted correspondences within one keypoint
+    spacing of the pose.
+    """
+
+    name = "st"
+
+    def __init__(self, *, min_affinity: float = 0.9, seed: int | None = 0, voxel=None, keypoint_voxel=None,
+                 support_radius=None, max_correspondences: int | None = 2000, describe_fn=None, match_fn=None):
+        self.min_affinity = min_affinity
+        self.seed = seed
+        self.voxel = voxel
+        self.keypoint_voxel = keypoint_voxel
+        self.support_radius = support_radius
+        self.max_correspondences = max_correspondences
+        self.describe_fn = describe_fn
+        self.match_fn = match_fn
+
+    def _group(self, src, dst, corr, model_features, scene_features, rng):
+        dmax = float(np.max(corr.distance)) if len(corr) else 0.0
+        sim = 1.0 - corr.distance / dmax if dmax > 0 else np.ones(len(corr))
+        M = rigidity_affinity(src, dst, sim, self.min_affinity)
+        v = principal_eigenvector(M)
+        chosen = spectral_select(M, v, corr.scene, corr.model)
+        if len(chosen) < 3:
+            raise EstimationError(f"spectral selection kept {len(chosen)} correspondences")
+        T = rigid_fit(src[chosen], dst[chosen])
+        support = int((residuals(T, src[chosen], dst[chosen]) < _resolution(self)).sum())
+        return T, float(support), {"n_selected": int(len(chosen)), "n_inliers": support}

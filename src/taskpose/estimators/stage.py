@@ -1,0 +1,182 @@
+"""The shared front end of the correspondence methods: features of model and scene, matching.
+
+The six methods of the paper (Sec. 2.2) differ only in how they group the
+initial correspondences into a pose; they share the feature stage of the
+paper's Sec. 4 (Methods): voxel-grid downsampling, normals, uniform
+keypoints, SHOT descriptors with a support radius of 0.125 x the minimal
+bounding-box diagonal of the model, and nearest-neighbour matching in L2.
+``CorrespondenceEstimator`` runs that stage through ``taskpose.features``
+and hands ``Features`` and ``Correspondences`` to the method's ``_group``,
+so a method never depends on SHOT internals. ``estimate_features`` accepts
+precomputed scene features (cached per image and shared between methods).
+"""
+from __future__ import annotations
+
+import inspect
+import time
+
+import numpy as np
+
+from ..cloud import PointCloud
+from ..features.correspondences import Correspondences
+from .base import EstimationError, Estimator, PoseEstimate
+
+__all__ = ["CorrespondenceEstimator", "describe", "match_features", "stage_defaults"]
+
+
+def stage_defaults(diameter: float, model_points: np.ndarray | None = None) -> dict:
+    """Feature-stage parameters scaled to the object (metres).
+
+    voxel = diameter / 100 (the paper: 0.5-1.0 mm for its parts), keypoint
+    voxel = diameter / 30 (the paper: 1000-3000 model keypoints), support
+    radius = 0.125 x minimal bounding-box diagonal of the model (the paper).
+    """
+    if model_points is not None:
+        try:
+            from ..features import default_support_radius
+            radius = float(default_support_radius(model_points))
+        except ImportError:
+            ext = np.ptp(np.asarray(model_points), axis=0)
+            radius = 0.125 * float(np.linalg.norm(ext))  # axis-aligned box as the stand-in
+    else:
+        radius = 0.125 * diameter
+    return {"voxel": diameter / 100.0, "keypoint_voxel": diameter / 30.0, "support_radius": radius}
+
+
+def describe(cloud: PointCloud, *, voxel: float, keypoint_voxel: float, support_radius: float,
+             role: str, describe_fn=None):
+    """``Features`` of a cloud through ``taskpose.features.describe_cloud`` (or ``describe_fn``).
+
+    ``role`` is "model" (normals oriented outward) or "scene" (normals towards the
+    sensor at the origin). Keyword arguments the describing function does not
+    take are left out, so the stage can evolve without breaking the methods.
+    """
+    if describe_fn is None:
+        from ..features import describe_cloud as describe_fn
+    kwargs = {"voxel": voxel, "radius": support_radius, "keypoint_voxel": keypoint_voxel,
+              "role": role}
+    if role == "scene":
+        kwargs["viewpoint"] = np.zeros(3)
+    else:
+        kwargs["outward"] = True
+    try:
+        params = inspect.signature(describe_fn).parameters
+        if not any(p.kind is p.VAR_KEYWORD for p in params.values()):
+            kwargs = {k: v for k, v in kwargs.items() if k in params}
+    except (TypeError, ValueError):  # builtins without a signature
+        kwargs = {"voxel": voxel, "radius": support_radius}
+    return describe_fn(cloud, **kwargs)
+
+
+def match_features(scene_features, model_features, match_fn=None) -> Correspondences:
+    """Nearest model descriptor for every scene descriptor (``taskpose.features.match``)."""
+    if match_fn is None:
+        from ..features import match as match_fn
+    return match_fn(scene_features.descriptors, model_features.descriptors)
+
+
+class CorrespondenceEstimator(Estimator):
+    """Base of the methods that group descriptor correspondences (ransac, nnsr, hg, st, gc, si).
+
+    Subclasses take the stage parameters below in their own ``__init__`` and
+    implement ``_group(src, dst, corr, model_features, scene_features, rng)``
+    returning ``(T_sensor_model, score, extras)``; ``src`` are the model
+    keypoints (M, 3) and ``dst`` the scene keypoints (M, 3) of the M
+    correspondences ``corr``.
+
+    Stage parameters (None = scaled to the object, see ``stage_defaults``)
+    ----------------------------------------------------------------------
+    voxel, keypoint_voxel, support_radius : float, metres
+    max_correspondences : keep at most this many, best descriptor distance first
+        (bounds the quadratic methods; the same cut for every method)
+    describe_fn, match_fn : replacements for ``taskpose.features.describe_cloud`` / ``match``
+    """
+
+    min_correspondences = 3
+
+    def _stage(self) -> dict:
+        d = stage_defaults(self.diameter_, self._model_points)
+        for key in ("voxel", "keypoint_voxel", "support_radius"):
+            value = getattr(self, key, None)
+            if value is not None:
+                d[key] = float(value)
+        return d
+
+    def _fit(self, model: PointCloud) -> None:
+        self._model_points = model.points
+        self.stage_ = self._stage()
+        self.model_features_ = describe(model, role="model", describe_fn=getattr(self, "describe_fn", None),
+                                        **self.stage_)
+        valid = np.isfinite(np.asarray(self.model_features_.descriptors)).all(axis=1)
+        if valid.sum() < self.min_correspondences:
+            from ..errors import InputError
+            raise InputError(f"model gives {int(valid.sum())} valid descriptors, at least "
+                             f"{self.min_correspondences} needed", field="model")
+        self._fit_method()
+
+    def _fit_method(self) -> None:
+        """Per-method training on ``self.model_features_`` (e.g. Hough votes)."""
+
+    def describe_scene(self, scene: PointCloud):
+        """The scene ``Features`` with this estimator's stage parameters."""
+        self._check_fitted()
+        return describe(scene, role="scene", describe_fn=getattr(self, "describe_fn", None), **self.stage_)
+
+    def _estimate(self, scene: PointCloud, rng):
+        feats = self.describe_scene(scene)
+        return self._estimate_from(feats, rng)
+
+    def estimate_features(self, scene_features, correspondences: Correspondences | None = None) -> PoseEstimate:
+        """The pose from precomputed scene ``Features`` (and optionally correspondences).
+
+        ``time_s`` then counts only matching and grouping.
+        """
+        self._check_fitted()
+        t0 = time.perf_counter()
+        rng = np.random.default_rng(getattr(self, "seed", None))
+        try:
+            T, score, extras = self._estimate_from(scene_features, rng, correspondences)
+        except EstimationError as exc:
+            return PoseEstimate.failed(str(exc), time.perf_counter() - t0)
+        return PoseEstimate(np.asarray(T, dtype=np.float64), float(score), time.perf_counter() - t0, extras)
+
+    def _estimate_from(self, scene_features, rng, corr: Correspondences | None = None):
+        if len(scene_features.keypoints) < self.min_correspondences:
+            raise EstimationError(f"scene gives {len(scene_features.keypoints)} keypoints")
+        if corr is None:
+            corr = match_features(scene_features, self.model_features_, getattr(self, "match_fn", None))
+        keep = np.isfinite(corr.distance)
+        corr = corr.select(keep)
+        limit = getattr(self, "max_correspondences", None)
+        if limit is not None and len(corr) > limit:
+            corr = corr.select(np.argsort(corr.distance, kind="stable")[:int(limit)])
+        if len(corr) < self.min_correspondences:
+            raise EstimationError(f"{len(corr)} correspondences, at least {self.min_correspondences} needed")
+        src = np.asarray(self.model_features_.keypoints, dtype=np.float64)[corr.model]
+        dst = np.asarray(scene_features.keypoints, dtype=np.float64)[corr.scene]
+        T, score, extras = self._group(src, dst, corr, self.model_features_, scene_features, rng)
+        extras = {"n_correspondences": len(corr), **extras}
+        return T, score, extras
+
+    def group(self, src, dst, corr: Correspondences | None = None, model_features=None, scene_features=None,
+              rng=None):
+        """Run the grouping alone on given correspondences (tests, fixtures).
+
+        Returns ``(T_sensor_model or None, score, extras)``.
+        """
+        src = np.asarray(src, dtype=np.float64)
+        dst = np.asarray(dst, dtype=np.float64)
+        if corr is None:
+            n = len(src)
+            corr = Correspondences(np.arange(n), np.arange(n), np.zeros(n), np.zeros(n))
+        if not hasattr(self, "diameter_"):
+            ext = np.concatenate([src, dst])
+            self.diameter_ = float(np.linalg.norm(np.ptp(src, axis=0))) or float(np.linalg.norm(np.ptp(ext, axis=0)))
+        rng = np.random.default_rng(getattr(self, "seed", None) if rng is None else rng)
+        try:
+            return self._group(src, dst, corr, model_features, scene_features, rng)
+        except EstimationError as exc:
+            return None, 0.0, {"failure": str(exc)}
+
+    def _group(self, src, dst, corr, model_features, scene_features, rng):  # pragma: no cover - abstract
+        raise NotImplementedError
