@@ -1,0 +1,649 @@
+"""BOP-format datasets: read any (LM, T-LESS, YCB-V, ...) and write taskpose's.
+
+The layout (Hodan et al., BOP, https://github.com/thodan/bop_toolkit,
+docs/bop_datasets_format.md)::
+
+    ROOT/models/obj_NNNNNN.ply          mm, optional normals and colours
+    ROOT/models/models_info.json        diameter, min_x.., size_x.., symmetries_*  (mm)
+    ROOT/camera*.json                   width, height (optional)
+    ROOT/<split>/SSSSSS/rgb|gray/IIIIII.png|jpg
+    ROOT/<split>/SSSSSS/depth/IIIIII.png   uint16, depth_scale mm per unit
+    ROOT/<split>/SSSSSS/mask_visib/IIIIII_GGGGGG.png
+    ROOT/<split>/SSSSSS/scene_camera.json  cam_K, depth_scale
+    ROOT/<split>/SSSSSS/scene_gt.json      cam_R_m2c, cam_t_m2c (mm), obj_id
+    ROOT/<split>/SSSSSS/scene_gt_info.json visib_fract, bbox_obj, bbox_visib, px_count_*
+    ROOT/test_targets_bop19.json        scene_id, im_id, obj_id, inst_count
+
+taskpose adds, all optional for reading: ``task`` and ``setting`` fields in
+the targets file, ``scene_grasp.json`` (the target's canonical grasp in the
+sensor frame, ``cam_R_g2c``, ``cam_t_g2c`` in mm), ``models_reconstructed/``
+(the fused point-cloud models) and ``tasks/`` (task files and their fitted
+success models).
+
+Everything returned is in metres; millimetres exist only in the files.
+"""
+from __future__ import annotations
+
+import functools
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..cloud import PointCloud
+from ..errors import InputError
+from ..files import atomic_write
+from .camera import Camera, depth_to_points
+from .ply import read_ply, write_ply
+
+__all__ = ["Target", "GtInstance", "Camera", "BopDataset", "load_dataset", "read_json", "write_json",
+           "read_depth_png", "write_depth_png", "read_image", "SETTINGS", "TARGETS_FILE",
+           "pose_to_bop", "pose_from_bop", "write_models"]
+
+SETTINGS = ("single", "multi", "occ")
+TARGETS_FILE = "test_targets_bop19.json"
+_MIN_DIAMETER_MM = 1.0  # no pickable part is smaller than a millimetre: smaller means metres were written
+
+
+@dataclass(frozen=True)
+class Target:
+    """One object instance to estimate in one image (a row of BOP's test_targets)."""
+
+    scene_id: int
+    im_id: int
+    obj_id: int
+    inst_count: int = 1
+    task: str | None = None
+    setting: str | None = None
+
+
+@dataclass(frozen=True)
+class GtInstance:
+    """Ground truth of one object in one image.
+
+    Attributes
+    ----------
+    obj_id : int
+    T_sensor_model : (4, 4) float64, metres
+    visib_fract : float in [0, 1] or None (when the dataset has no scene_gt_info)
+    """
+
+    obj_id: int
+    T_sensor_model: np.ndarray
+    visib_fract: float | None = None
+
+
+# ---------------------------------------------------------------------------------------------
+# file helpers
+
+def read_json(path, what: str = "JSON file"):
+    """Load a JSON file; InputError naming the file when it is missing or malformed."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{what} not found", path=path)
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"malformed JSON: {exc}", path=path) from None
+
+
+def write_json(path, doc) -> None:
+    """Write JSON atomically, one key per line at the top level (BOP's files are read by people too)."""
+    with atomic_write(path) as fh:
+        if isinstance(doc, dict):
+            items = [f"  {json.dumps(str(k))}: {json.dumps(v, separators=(', ', ': '))}" for k, v in doc.items()]
+            fh.write("{\n" + ",\n".join(items) + "\n}\n")
+        elif isinstance(doc, list):
+            fh.write("[\n" + ",\n".join("  " + json.dumps(v, separators=(", ", ": ")) for v in doc) + "\n]\n")
+        else:
+            json.dump(doc, fh)
+
+
+def read_depth_png(path, depth_scale: float) -> np.ndarray:
+    """A BOP depth PNG as metres: (H, W) float64, 0 where there is no measurement.
+
+    The file must be a single-channel 16-bit PNG (BOP stores depth * 1/depth_scale mm).
+    """
+    import cv2
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("depth image not found", path=path)
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise InputError("cannot decode the depth image", path=path)
+    if img.dtype != np.uint16 or img.ndim != 2:
+        chans = 1 if img.ndim == 2 else img.shape[2]
+        raise InputError(f"depth must be a single-channel uint16 PNG, got {img.dtype} with {chans} channel(s)",
+                         path=path)
+    return img.astype(np.float64) * (float(depth_scale) * 1e-3)
+
+
+def write_depth_png(path, depth_m, depth_scale: float) -> None:
+    """Store metres as uint16 units of ``depth_scale`` mm (values beyond the range become 0)."""
+    import cv2
+
+    units = np.round(np.asarray(depth_m, dtype=np.float64) * (1e3 / depth_scale))
+    units[(units < 0) | (units > 65535) | ~np.isfinite(units)] = 0
+    ok, buf = cv2.imencode(".png", units.astype(np.uint16), [cv2.IMWRITE_PNG_COMPRESSION, 3])
+    with atomic_write(path, "wb") as fh:
+        fh.write(buf.tobytes())
+
+
+def read_image(path) -> np.ndarray:
+    """An RGB (or gray, returned as RGB) image: (H, W, 3) uint8."""
+    import cv2
+
+    path = Path(path)
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise InputError("image not found or not decodable", path=path)
+    if img.dtype == np.uint16:
+        img = (img / 257).astype(np.uint8)
+    if img.ndim == 2:
+        return np.repeat(img[:, :, None], 3, axis=2)
+    return np.ascontiguousarray(img[:, :, 2::-1])
+
+
+def write_image(path, rgb, quality: int = 95) -> None:
+    """Write an RGB image (JPEG or PNG by suffix) atomically."""
+    import cv2
+
+    path = Path(path)
+    bgr = np.ascontiguousarray(np.asarray(rgb, dtype=np.uint8)[:, :, ::-1]) if np.ndim(rgb) == 3 else rgb
+    params = [cv2.IMWRITE_JPEG_QUALITY, quality] if path.suffix.lower() in (".jpg", ".jpeg") else \
+        [cv2.IMWRITE_PNG_COMPRESSION, 3]
+    ok, buf = cv2.imencode(path.suffix, bgr, params)
+    with atomic_write(path, "wb") as fh:
+        fh.write(buf.tobytes())
+
+
+def pose_to_bop(T) -> dict:
+    """A (4, 4) metres pose as BOP's ``cam_R_m2c`` (row-major 9) and ``cam_t_m2c`` (mm)."""
+    T = np.asarray(T, dtype=np.float64)
+    return {"cam_R_m2c": [float(v) for v in T[:3, :3].reshape(-1)],
+            "cam_t_m2c": [float(v) for v in T[:3, 3] * 1e3]}
+
+
+def pose_from_bop(R, t_mm, source, field) -> np.ndarray:
+    """The (4, 4) metres pose of BOP's rotation (9 values) and translation (3 values, mm)."""
+    try:
+        R = np.asarray(R, dtype=np.float64).reshape(3, 3)
+        t = np.asarray(t_mm, dtype=np.float64).reshape(3) * 1e-3
+    except (TypeError, ValueError):
+        raise InputError("expected 9 rotation and 3 translation values", path=source, field=field) from None
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-3) or np.linalg.det(R) < 0:
+        raise InputError("rotation is not orthonormal", path=source, field=field)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    return T
+
+
+def _int_keys(doc, path) -> dict:
+    if not isinstance(doc, dict):
+        raise InputError("expected a JSON object keyed by id", path=path)
+    try:
+        return {int(k): v for k, v in doc.items()}
+    except ValueError:
+        raise InputError("keys must be integer ids", path=path) from None
+
+
+# ---------------------------------------------------------------------------------------------
+# reader
+
+class BopDataset:
+    """A BOP dataset on disk (see the module docstring); values in metres.
+
+    Parameters
+    ----------
+    root : path of the dataset folder
+    split : folder of the test images; default ``test``, else the first ``test*`` folder
+        (``test_primesense`` in T-LESS), else ``val`` or ``train``.
+
+    All scene files are loaded and checked at construction, so malformed
+    input fails at once with the file named; images are read on demand.
+    """
+
+    def __init__(self, root, split: str | None = None):
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise InputError("dataset folder not found", path=self.root)
+        self.split = split or self._find_split()
+        self._models_dir = self.root / "models"
+        info_path = self._models_dir / "models_info.json"
+        self._models_info = self._read_models_info(info_path)
+        self.obj_ids = sorted(self._models_info)
+        self._wh = self._read_camera_json()
+        split_dir = self.root / self.split
+        if not split_dir.is_dir():
+            raise InputError(f"split folder {self.split!r} not found", path=split_dir)
+        self.scene_ids = sorted(int(p.name) for p in split_dir.iterdir() if p.is_dir() and p.name.isdigit())
+        if not self.scene_ids:
+            raise InputError("no scene folders (six-digit names) found", path=split_dir)
+        self._cams: dict[int, dict] = {}
+        self._gts: dict[int, dict] = {}
+        self._infos: dict[int, dict] = {}
+        self._grasps: dict[int, dict] = {}
+        for sid in self.scene_ids:
+            self._load_scene(sid)
+        self._targets = self._read_targets()
+
+    # -- loading ----------------------------------------------------------------------------
+
+    def _find_split(self) -> str:
+        if (self.root / "test").is_dir():
+            return "test"
+        for p in sorted(self.root.iterdir()) if self.root.is_dir() else []:
+            if p.is_dir() and p.name.startswith("test"):
+                return p.name
+        for name in ("val", "train"):
+            if (self.root / name).is_dir():
+                return name
+        raise InputError("no test, val or train folder of scenes", path=self.root)
+
+    def _read_models_info(self, path) -> dict[int, dict]:
+        info = _int_keys(read_json(path, "models_info.json"), path)
+        for obj_id, doc in info.items():
+            if not isinstance(doc, dict) or "diameter" not in doc:
+                raise InputError("missing field", path=path, field=f"{obj_id}.diameter")
+            d = float(doc["diameter"])
+            if not d >= _MIN_DIAMETER_MM:
+                raise InputError(f"diameter {d} mm is implausibly small: BOP models are in millimetres "
+                                 "(were metres written?)", path=path, field=f"{obj_id}.diameter")
+        return info
+
+    def _read_camera_json(self):
+        for p in sorted(self.root.glob("camera*.json")):
+            doc = read_json(p, "camera file")
+            if isinstance(doc, dict) and "width" in doc and "height" in doc:
+                return int(doc["width"]), int(doc["height"])
+        return None
+
+    def _scene_dir(self, scene_id: int) -> Path:
+        return self.root / self.split / f"{int(scene_id):06d}"
+
+    def _load_scene(self, sid: int) -> None:
+        d = self._scene_dir(sid)
+        cam_path, gt_path = d / "scene_camera.json", d / "scene_gt.json"
+        cams = _int_keys(read_json(cam_path, "scene_camera.json"), cam_path)
+        for im_id, doc in cams.items():
+            if not isinstance(doc, dict) or "cam_K" not in doc:
+                raise InputError("missing field", path=cam_path, field=f"{im_id}.cam_K")
+            if np.size(doc["cam_K"]) != 9:
+                raise InputError("cam_K must hold 9 values", path=cam_path, field=f"{im_id}.cam_K")
+        gts = _int_keys(read_json(gt_path, "scene_gt.json"), gt_path)
+        t_norms = []
+        for im_id, insts in gts.items():
+            if not isinstance(insts, list):
+                raise InputError("expected a list of instances", path=gt_path, field=str(im_id))
+            for k, g in enumerate(insts):
+                for key in ("obj_id", "cam_R_m2c", "cam_t_m2c"):
+                    if key not in g:
+                        raise InputError("missing field", path=gt_path, field=f"{im_id}[{k}].{key}")
+                if int(g["obj_id"]) not in self._models_info:
+                    raise InputError(f"unknown obj_id {g['obj_id']}; models_info.json has {self.obj_ids}",
+                                     path=gt_path, field=f"{im_id}[{k}].obj_id")
+                t_norms.append(float(np.linalg.norm(g["cam_t_m2c"])))
+        if t_norms and np.median(t_norms) < 10.0:
+            raise InputError(f"objects are a median {np.median(t_norms):.3g} mm from the camera: cam_t_m2c must "
+                             "be millimetres (were metres written?)", path=gt_path, field="cam_t_m2c")
+        info_path = d / "scene_gt_info.json"
+        infos = _int_keys(read_json(info_path, "scene_gt_info.json"), info_path) if info_path.exists() else {}
+        grasp_path = d / "scene_grasp.json"
+        grasps = _int_keys(read_json(grasp_path, "scene_grasp.json"), grasp_path) if grasp_path.exists() else {}
+        self._cams[sid], self._gts[sid], self._infos[sid], self._grasps[sid] = cams, gts, infos, grasps
+
+    def _read_targets(self) -> list[Target]:
+        path = None
+        for name in (TARGETS_FILE, f"{self.split}_targets_bop19.json", "test_targets_bop24.json"):
+            if (self.root / name).is_file():
+                path = self.root / name
+                break
+        if path is None:  # every annotated instance is a target
+            out = []
+            for sid in self.scene_ids:
+                for im_id in sorted(self._gts[sid]):
+                    counts: dict[int, int] = {}
+                    for g in self._gts[sid][im_id]:
+                        counts[int(g["obj_id"])] = counts.get(int(g["obj_id"]), 0) + 1
+                    out += [Target(sid, im_id, o, c) for o, c in sorted(counts.items())]
+            return out
+        rows = read_json(path, "targets file")
+        if not isinstance(rows, list):
+            raise InputError("expected a list of targets", path=path)
+        out = []
+        for k, row in enumerate(rows):
+            try:
+                t = Target(int(row["scene_id"]), int(row["im_id"]), int(row["obj_id"]),
+                           int(row.get("inst_count", 1)), row.get("task"), row.get("setting"))
+            except (KeyError, TypeError, ValueError) as exc:
+                raise InputError(f"bad target ({exc!r})", path=path, row=k) from None
+            if t.obj_id not in self._models_info:
+                raise InputError(f"unknown obj_id {t.obj_id}", path=path, row=k, field="obj_id")
+            if t.scene_id not in self._gts or t.im_id not in self._cams[t.scene_id]:
+                raise InputError(f"no image {t.im_id} in scene {t.scene_id}", path=path, row=k)
+            if t.setting is not None and t.setting not in SETTINGS:
+                raise InputError(f"unknown setting {t.setting!r}; expected one of {list(SETTINGS)}", path=path,
+                                 row=k, field="setting")
+            out.append(t)
+        return out
+
+    # -- images -------------------------------------------------------------------------------
+
+    def targets(self) -> list[Target]:
+        """The targets, in file order."""
+        return list(self._targets)
+
+    def image_ids(self, scene_id: int) -> list[int]:
+        return sorted(self._cams[int(scene_id)])
+
+    def _cam_doc(self, scene_id, im_id) -> dict:
+        try:
+            return self._cams[int(scene_id)][int(im_id)]
+        except KeyError:
+            raise InputError(f"no image {im_id} in scene {scene_id}", path=self._scene_dir(scene_id)) from None
+
+    def camera(self, scene_id: int, im_id: int) -> Camera:
+        """Intrinsics of one image (BOP's cam_K, depth_scale)."""
+        doc = self._cam_doc(scene_id, im_id)
+        if self._wh is not None:
+            w, h = self._wh
+        else:
+            h, w = self._image_shape(int(scene_id))
+        return Camera(K=np.asarray(doc["cam_K"], dtype=np.float64).reshape(3, 3),
+                      depth_scale=float(doc.get("depth_scale", 1.0)), width=w, height=h)
+
+    @functools.lru_cache(maxsize=None)
+    def _image_shape(self, scene_id: int):
+        im_id = self.image_ids(scene_id)[0]
+        import cv2
+
+        img = cv2.imread(str(self._depth_path(scene_id, im_id)), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            img = self.rgb(scene_id, im_id)
+        return img.shape[:2]
+
+    def _depth_path(self, scene_id, im_id) -> Path:
+        return self._scene_dir(scene_id) / "depth" / f"{int(im_id):06d}.png"
+
+    def _rgb_path(self, scene_id, im_id) -> Path:
+        d = self._scene_dir(scene_id)
+        for sub in ("rgb", "gray"):
+            for ext in (".png", ".jpg", ".tif"):
+                p = d / sub / f"{int(im_id):06d}{ext}"
+                if p.is_file():
+                    return p
+        raise InputError(f"no rgb or gray image for image {im_id}", path=d)
+
+    def depth(self, scene_id: int, im_id: int) -> np.ndarray:
+        """(H, W) float64 metres, 0 where there is no measurement."""
+        return read_depth_png(self._depth_path(scene_id, im_id), self.camera(scene_id, im_id).depth_scale)
+
+    def rgb(self, scene_id: int, im_id: int) -> np.ndarray:
+        """(H, W, 3) uint8 RGB (gray images are repeated over three channels)."""
+        return read_image(self._rgb_path(scene_id, im_id))
+
+    def gt(self, scene_id: int, im_id: int) -> list[GtInstance]:
+        """Ground truth of every annotated object in an image, in scene_gt.json order."""
+        sid, iid = int(scene_id), int(im_id)
+        path = self._scene_dir(sid) / "scene_gt.json"
+        insts = self._gts[sid].get(iid)
+        if insts is None:
+            raise InputError(f"no ground truth for image {iid}", path=path)
+        infos = self._infos[sid].get(iid, [])
+        out = []
+        for k, g in enumerate(insts):
+            T = pose_from_bop(g["cam_R_m2c"], g["cam_t_m2c"], path, f"{iid}[{k}]")
+            vf = infos[k].get("visib_fract") if k < len(infos) else None
+            out.append(GtInstance(int(g["obj_id"]), T, None if vf is None else float(vf)))
+        return out
+
+    def gt_info(self, scene_id: int, im_id: int) -> list[dict]:
+        """The raw scene_gt_info.json entries of an image (bbox_obj, px_count_visib, ...), or []."""
+        return list(self._infos[int(scene_id)].get(int(im_id), []))
+
+    def T_sensor_grasp(self, scene_id: int, im_id: int) -> np.ndarray | None:
+        """(4, 4) metres: the canonical grasp of the image's target in the sensor frame (taskpose's
+        scene_grasp.json), or None when the dataset has none."""
+        docs = self._grasps[int(scene_id)].get(int(im_id))
+        if not docs:
+            return None
+        path = self._scene_dir(scene_id) / "scene_grasp.json"
+        return pose_from_bop(docs[0]["cam_R_g2c"], docs[0]["cam_t_g2c"], path, str(im_id))
+
+    def mask_visib(self, scene_id: int, im_id: int, gt_index: int) -> np.ndarray:
+        """(H, W) bool: where instance ``gt_index`` of scene_gt.json is visible."""
+        import cv2
+
+        p = self._scene_dir(scene_id) / "mask_visib" / f"{int(im_id):06d}_{int(gt_index):06d}.png"
+        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise InputError("visibility mask not found or not decodable", path=p)
+        return (img if img.ndim == 2 else img[:, :, 0]) > 0
+
+    def scene_cloud(self, scene_id: int, im_id: int, mask=None) -> PointCloud:
+        """The image as a coloured point cloud (metres, sensor frame), optionally inside ``mask``."""
+        depth = self.depth(scene_id, im_id)
+        cam = self.camera(scene_id, im_id)
+        pts, idx = depth_to_points(depth, cam.K, mask)
+        try:
+            rgb = self.rgb(scene_id, im_id)
+            colors = rgb[idx[:, 0], idx[:, 1]] if rgb.shape[:2] == depth.shape else None
+        except InputError:
+            colors = None
+        return PointCloud(pts, None, colors, "sensor")
+
+    # -- models ------------------------------------------------------------------------------
+
+    def model_info(self, obj_id: int) -> dict:
+        """models_info.json of one object in metres: diameter, min (3,), size (3,),
+        symmetries_discrete (S, 4, 4), symmetries_continuous [{axis, offset}]."""
+        doc = self._info_doc(obj_id)
+        out = {"diameter": float(doc["diameter"]) * 1e-3}
+        if all(f"min_{a}" in doc for a in "xyz"):
+            out["min"] = np.array([doc[f"min_{a}"] for a in "xyz"], dtype=np.float64) * 1e-3
+        if all(f"size_{a}" in doc for a in "xyz"):
+            out["size"] = np.array([doc[f"size_{a}"] for a in "xyz"], dtype=np.float64) * 1e-3
+        sym = np.asarray(doc.get("symmetries_discrete", []), dtype=np.float64).reshape(-1, 4, 4).copy()
+        sym[:, :3, 3] *= 1e-3
+        out["symmetries_discrete"] = sym
+        out["symmetries_continuous"] = [{"axis": np.asarray(s["axis"], dtype=np.float64),
+                                         "offset": np.asarray(s["offset"], dtype=np.float64) * 1e-3}
+                                        for s in doc.get("symmetries_continuous", [])]
+        return out
+
+    def _info_doc(self, obj_id) -> dict:
+        try:
+            return self._models_info[int(obj_id)]
+        except KeyError:
+            raise InputError(f"unknown obj_id {obj_id}; the dataset has {self.obj_ids}",
+                             path=self._models_dir / "models_info.json") from None
+
+    @functools.lru_cache(maxsize=None)
+    def _ply(self, obj_id: int):
+        path = self._models_dir / f"obj_{int(obj_id):06d}.ply"
+        ply = read_ply(path)
+        diam_mm = float(self._info_doc(obj_id)["diameter"])
+        extent = float(np.linalg.norm(ply.vertices.max(0) - ply.vertices.min(0)))
+        ratio = extent / diam_mm
+        if not 0.2 < ratio < 5.0:  # a bounding-box diagonal is within [1/sqrt(3)... 1] of the diameter, roughly
+            raise InputError(f"model extent {extent:.4g} does not match the diameter {diam_mm:.4g} mm of "
+                             f"models_info.json (ratio {ratio:.3g}; mm/m mix-up?)", path=path)
+        return ply
+
+    def model_mesh(self, obj_id: int):
+        """The model as a trimesh.Trimesh in metres (vertex colours when the PLY has them), or None
+        when the model file is a point cloud."""
+        import trimesh
+
+        ply = self._ply(int(obj_id))
+        if ply.faces is None:
+            return None
+        mesh = trimesh.Trimesh(ply.vertices * 1e-3, ply.faces, process=False)
+        if ply.colors is not None:
+            mesh.visual.vertex_colors = np.concatenate([ply.colors, np.full((len(ply.colors), 1), 255, np.uint8)], 1)
+        return mesh
+
+    @functools.lru_cache(maxsize=None)
+    def model_cloud(self, obj_id: int) -> PointCloud:
+        """The object model as a point cloud (metres, model frame).
+
+        The fused reconstruction (``models_reconstructed/``) when the dataset has
+        one; else the PLY's points when it is a cloud; else points sampled evenly
+        on the mesh surface (about one per mm², seed 0) with face normals and
+        vertex colours.
+        """
+        rec = self.root / "models_reconstructed" / f"obj_{int(obj_id):06d}.ply"
+        if rec.is_file():
+            ply = read_ply(rec)
+            return PointCloud(ply.vertices * 1e-3, ply.normals, ply.colors, "model")
+        ply = self._ply(int(obj_id))
+        if ply.faces is None:
+            return PointCloud(ply.vertices * 1e-3, ply.normals, ply.colors, "model")
+        return sample_mesh_cloud(ply.vertices * 1e-3, ply.faces, ply.colors, spacing=1e-3, seed=0)
+
+    # -- tasks --------------------------------------------------------------------------------
+
+    def tasks(self) -> dict:
+        """The task files of ``tasks/`` by name (empty for a plain BOP dataset)."""
+        from ..tasks import load_task
+
+        folder = self.root / "tasks"
+        if not folder.is_dir():
+            return {}
+        out = {}
+        for p in sorted(folder.glob("*.json")):
+            if p.name.endswith(".meta.json") or p.name.endswith("_provenance.json"):
+                continue
+            task = load_task(p)
+            out[task.name] = task
+        return out
+
+    def task_model(self, task_name: str) -> Path:
+        """Path of a task's fitted success model (.npz)."""
+        tasks = self.tasks()
+        if task_name not in tasks:
+            raise InputError(f"unknown task {task_name!r}; the dataset has {sorted(tasks)}", path=self.root / "tasks")
+        path = tasks[task_name].model_path()
+        if path is None or not path.is_file():
+            raise InputError(f"task {task_name} has no fitted model file ({path})", path=tasks[task_name].path)
+        return path
+
+    def __repr__(self) -> str:
+        return f"BopDataset({str(self.root)!r}, split={self.split!r}, objects={self.obj_ids}, " \
+               f"scenes={len(self.scene_ids)}, targets={len(self._targets)})"
+
+
+def sample_mesh_cloud(vertices, faces, colors=None, spacing: float = 1e-3, seed=0,
+                      max_points: int = 200_000) -> PointCloud:
+    """Points sampled uniformly on a triangle mesh, about one per ``spacing``² of area.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float, metres; faces : (F, 3) int; colors : (V, 3) uint8 or None
+    """
+    rng = np.random.default_rng(seed)
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    cross = np.cross(b - a, c - a)
+    area = 0.5 * np.linalg.norm(cross, axis=1)
+    n = int(np.clip(area.sum() / spacing**2, 1000, max_points))
+    tri = rng.choice(len(f), size=n, p=area / area.sum())
+    r1, r2 = rng.random(n), rng.random(n)
+    s = np.sqrt(r1)
+    w = np.stack([1 - s, s * (1 - r2), s * r2], axis=1)
+    pts = w[:, :1] * a[tri] + w[:, 1:2] * b[tri] + w[:, 2:] * c[tri]
+    normals = cross[tri] / np.maximum(np.linalg.norm(cross[tri], axis=1, keepdims=True), 1e-300)
+    cols = None
+    if colors is not None:
+        cc = np.asarray(colors, dtype=np.float64)
+        cols = np.round(w[:, :1] * cc[f[tri, 0]] + w[:, 1:2] * cc[f[tri, 1]] + w[:, 2:] * cc[f[tri, 2]]).astype(np.uint8)
+    return PointCloud(pts, normals, cols, "model")
+
+
+def load_dataset(root, split: str | None = None):
+    """Open a dataset: any BOP dataset, or the layout the paper's authors released.
+
+    Parameters
+    ----------
+    root : folder. BOP when it has ``models/models_info.json``; the authors' layout
+        when its sub-folders hold ``scenes/`` and ``gt/``.
+    split : BOP split folder (default: ``test`` or the first ``test*``).
+
+    Returns
+    -------
+    BopDataset or AuthorsDataset (same interface)
+    """
+    root = Path(root)
+    if not root.is_dir():
+        raise InputError("dataset folder not found", path=root)
+    if (root / "models").is_dir() or any(root.glob("test*")):
+        return BopDataset(root, split)
+    from .authors import AuthorsDataset, is_authors_layout
+
+    if is_authors_layout(root):
+        return AuthorsDataset(root)
+    raise InputError("neither a BOP dataset (models/models_info.json) nor the authors' layout "
+                     "(<object>/scenes, <object>/gt)", path=root)
+
+
+# ---------------------------------------------------------------------------------------------
+# writer
+
+def models_info_entry(vertices_m, symmetries_discrete=()) -> dict:
+    """models_info.json of one model: diameter (largest vertex distance), min and size, in mm."""
+    from scipy.spatial import ConvexHull
+    from scipy.spatial.distance import pdist
+
+    v = np.asarray(vertices_m, dtype=np.float64) * 1e3
+    try:
+        hull = v[ConvexHull(v).vertices]
+    except Exception:  # degenerate (flat) models: every vertex
+        hull = v
+    diam = float(pdist(hull).max()) if len(hull) > 1 else 0.0
+    lo, hi = v.min(0), v.max(0)
+    doc = {"diameter": diam}
+    doc.update({f"min_{a}": float(lo[k]) for k, a in enumerate("xyz")})
+    doc.update({f"size_{a}": float(hi[k] - lo[k]) for k, a in enumerate("xyz")})
+    syms = []
+    for S in symmetries_discrete:
+        S = np.array(S, dtype=np.float64)
+        S[:3, 3] *= 1e3
+        syms.append([float(x) for x in S.reshape(-1)])
+    if syms:
+        doc["symmetries_discrete"] = syms
+    return doc
+
+
+def write_models(root, meshes: dict, clouds: dict | None = None, symmetries: dict | None = None) -> None:
+    """Write ``models/`` (meshes, mm, with vertex colours), ``models_info.json`` and, when given,
+    ``models_reconstructed/`` (point clouds, mm, normals and colours).
+
+    Parameters
+    ----------
+    meshes : {obj_id: trimesh.Trimesh in metres (vertex colours used when present)}
+    clouds : {obj_id: PointCloud in metres, model frame} or None
+    symmetries : {obj_id: (S, 4, 4) metres} discrete model symmetries, or None
+    """
+    root = Path(root)
+    info = {}
+    for obj_id, mesh in sorted(meshes.items()):
+        colors = None
+        vc = getattr(mesh.visual, "vertex_colors", None)
+        if vc is not None and len(vc) == len(mesh.vertices):
+            colors = np.asarray(vc)[:, :3]
+        write_ply(root / "models" / f"obj_{obj_id:06d}.ply", np.asarray(mesh.vertices) * 1e3,
+                  np.asarray(mesh.vertex_normals), colors, np.asarray(mesh.faces))
+        info[str(obj_id)] = models_info_entry(mesh.vertices, (symmetries or {}).get(obj_id, ()))
+    write_json(root / "models" / "models_info.json", info)
+    for obj_id, cloud in sorted((clouds or {}).items()):
+        write_ply(root / "models_reconstructed" / f"obj_{obj_id:06d}.ply", cloud.points * 1e3, cloud.normals,
+                  cloud.colors)
+
+
+def _ids_from_name(name: str) -> int:
+    m = re.match(r"(\d+)", name)
+    return int(m.group(1)) if m else -1
