@@ -1,0 +1,38 @@
+"""``taskpose sample``: Algorithm 1 on a setup, into a crash-safe sample log."""
+from __future__ import annotations
+
+import sys
+
+from ._common import add_executor_args, executor_from_args
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "sample", help="sample grasp displacements and their outcomes (Algorithm 1)",
+        description="Run the paper's sampling procedure (Sec. 3.2, Algorithm 1) until N valid samples "
+                    "are logged. The log is appended and fsynced per attempt; --resume continues it.")
+    p.add_argument("--task", required=True, help="built-in task name (task1..task4) or a task file")
+    p.add_argument("-n", type=int, required=True, metavar="N", help="valid samples wanted")
+    p.add_argument("-o", "--out", required=True, metavar="SAMPLES.csv", help="the sample log")
+    p.add_argument("--seed", type=int, default=0, help="run seed (default 0): the same seed gives the same log")
+    p.add_argument("--resume", action="store_true", help="continue an existing log of the same task and seed")
+    p.add_argument("--setup", default="sim", metavar="KIND",
+                   help="sim (MuJoCo, default), scripted (no physics), or module:factory for a real cell")
+    add_executor_args(p)
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..sampling.runner import SamplingError, collect_samples
+
+    try:
+        with executor_from_args(args) as executor:
+            log = collect_samples(args.task, args.n, args.out, seed=args.seed, setup=args.setup,
+                                  resume=args.resume, executor=executor)
+    except SamplingError as exc:
+        print(f"taskpose sample: error: {exc}", file=sys.stderr)
+        return 1
+    valid = [a.y for a in log.attempts if a.valid]
+    print(f"{args.out}: {len(valid)} valid samples ({sum(valid)} successes, "
+          f"{len(log.attempts) - len(valid)} invalid attempts)")
+    return 0

@@ -1,0 +1,233 @@
+"""The sample log: append-only, crash-safe, resumable (the samples CSV of DESIGN.md).
+
+Layout::
+
+    # format: taskpose-sample-log 1
+    # task: task1
+    # task_sha256: <hash of the task's content>
+    # setup: mujoco
+    # setup_version: 1
+    # seed: 0
+    # taskpose_version: 0.1.0
+    # T_marker_grasp: <16 numbers, row-major>
+    tx,ty,tz,rx,ry,rz,y,attempt,seed,status,reason,f_grasp,f_carry,f_install,err_t,err_r
+    <one row per attempt, valid or invalid>
+
+The header is written atomically; each row is appended, flushed and fsynced
+on its own (``taskpose.files.append_durably``), so a killed run leaves whole
+rows and at most one torn last line, which ``open_log(..., resume=True)``
+drops before continuing at the next attempt index. Rows with status
+``valid`` are the samples (``taskpose.samples.read_samples`` reads them);
+floats are written with ``repr`` so they read back bit for bit.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..errors import InputError
+from ..files import append_durably, atomic_write
+from .procedure import Attempt
+
+__all__ = ["LOG_FORMAT", "COLUMNS", "SampleLog", "LogContents", "read_log", "open_log", "run_metadata"]
+
+LOG_FORMAT = "taskpose-sample-log 1"
+COLUMNS = ("tx", "ty", "tz", "rx", "ry", "rz", "y", "attempt", "seed", "status", "reason",
+           "f_grasp", "f_carry", "f_install", "err_t", "err_r")
+#: Metadata that must agree for a log to be resumed.
+RESUME_KEYS = ("task", "task_sha256", "setup", "setup_version", "seed")
+
+
+def run_metadata(task, setup_name: str, setup_version: str, seed: int, T_marker_grasp) -> dict[str, str]:
+    """The ``# key: value`` lines of a new log, in order."""
+    return {
+        "format": LOG_FORMAT,
+        "task": task.name,
+        "task_sha256": task.sha256,
+        "setup": str(setup_name),
+        "setup_version": str(setup_version),
+        "seed": str(int(seed)),
+        "taskpose_version": __version__,
+        "T_marker_grasp": " ".join(repr(float(v)) for v in np.asarray(T_marker_grasp, dtype=np.float64).ravel()),
+    }
+
+
+def _fmt(value) -> str:
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    value = float(value)
+    return "nan" if math.isnan(value) else repr(value)
+
+
+def format_row(a: Attempt) -> str:
+    """One CSV line (with its newline) for an attempt."""
+    f = a.forces
+    cells = [_fmt(v) for v in np.asarray(a.theta, dtype=np.float64)] + [
+        str(int(a.y)), str(int(a.index)), str(int(a.seed)), a.status, a.reason,
+        _fmt(f.get("grasp", math.nan)), _fmt(f.get("carry", math.nan)), _fmt(f.get("install", math.nan)),
+        _fmt(a.err_t), _fmt(a.err_r)]
+    if any("," in c or "\n" in c for c in cells):
+        raise ValueError(f"a log cell may not hold a comma or newline: {cells}")
+    return ",".join(cells) + "\n"
+
+
+def parse_row(line: str, path=None, row: int | None = None) -> Attempt:
+    """The Attempt of one CSV line (``InputError`` naming the row and field when malformed)."""
+    cells = line.rstrip("\n").split(",")
+    if len(cells) != len(COLUMNS):
+        raise InputError(f"expected {len(COLUMNS)} comma-separated fields, got {len(cells)}", path=path, row=row)
+    values = dict(zip(COLUMNS, cells))
+
+    def num(name, kind=float):
+        try:
+            return kind(values[name])
+        except ValueError:
+            raise InputError(f"not a number: {values[name]!r}", path=path, row=row, field=name) from None
+
+    status = values["status"]
+    if status not in ("valid", "invalid"):
+        raise InputError(f"status must be valid or invalid, got {status!r}", path=path, row=row, field="status")
+    y = num("y", int)
+    if y not in (0, 1):
+        raise InputError(f"y must be 0 or 1, got {y}", path=path, row=row, field="y")
+    return Attempt(index=num("attempt", int), seed=num("seed", int),
+                   theta=np.array([num(k) for k in COLUMNS[:6]]), status=status, y=y, reason=values["reason"],
+                   forces={"grasp": num("f_grasp"), "carry": num("f_carry"), "install": num("f_install")},
+                   err_t=num("err_t"), err_r=num("err_r"))
+
+
+@dataclass(frozen=True)
+class LogContents:
+    """What a sample log holds.
+
+    Attributes
+    ----------
+    meta : dict str -> str, the ``# key: value`` lines
+    attempts : list of Attempt, in file order
+    complete_bytes : int, length of the file up to its last whole line
+    torn : bool, the file ended in a partial line (a run killed mid-write)
+    """
+
+    meta: dict
+    attempts: list
+    complete_bytes: int
+    torn: bool
+
+    @property
+    def n_valid(self) -> int:
+        return sum(a.valid for a in self.attempts)
+
+    def T_marker_grasp(self) -> np.ndarray | None:
+        text = self.meta.get("T_marker_grasp")
+        if text is None:
+            return None
+        return np.array([float(v) for v in text.split()]).reshape(4, 4)
+
+
+def read_log(path) -> LogContents:
+    """Read a sample log; a torn last line (no newline) is reported, not parsed."""
+    path = Path(path)
+    data = path.read_bytes()
+    end = data.rfind(b"\n") + 1
+    torn = end < len(data)
+    lines = data[:end].decode("utf-8").splitlines()
+    meta: dict[str, str] = {}
+    attempts = []
+    header_seen = False
+    for number, line in enumerate(lines, 1):
+        if line.startswith("#"):
+            key, sep, value = line[1:].partition(":")
+            if sep:
+                meta[key.strip()] = value.strip()
+            continue
+        if not header_seen:
+            if tuple(line.split(",")) != COLUMNS:
+                raise InputError(f"expected the header {','.join(COLUMNS)}", path=path, row=number)
+            header_seen = True
+            continue
+        attempts.append(parse_row(line, path=path, row=number))
+    if not header_seen:
+        raise InputError("no header line: not a sample log", path=path)
+    return LogContents(meta=meta, attempts=attempts, complete_bytes=end, torn=torn)
+
+
+class SampleLog:
+    """An open log; ``append(attempt)`` writes one durable row. Use as a context manager."""
+
+    def __init__(self, path, meta: dict, attempts: list):
+        self.path = Path(path)
+        self.meta = dict(meta)
+        self.attempts = list(attempts)
+        self.n_valid = sum(a.valid for a in self.attempts)
+        self._fh = open(self.path, "a", encoding="utf-8", newline="\n")
+
+    @property
+    def next_index(self) -> int:
+        return len(self.attempts)
+
+    def append(self, attempt: Attempt) -> None:
+        if attempt.index != self.next_index:
+            raise ValueError(f"attempt {attempt.index} written out of order (next is {self.next_index})")
+        append_durably(self._fh, format_row(attempt))
+        self.attempts.append(attempt)
+        self.n_valid += attempt.valid
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._fh.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+def open_log(path, meta: dict, *, resume: bool = False) -> SampleLog:
+    """Create a new log, or continue an existing one (``resume=True``).
+
+    Parameters
+    ----------
+    path : output file
+    meta : dict, the metadata of this run (``run_metadata``); on resume the
+        keys ``RESUME_KEYS`` must match the log's, and the log's own
+        ``T_marker_grasp`` is kept (read it from ``SampleLog.meta``)
+    resume : bool
+
+    Raises
+    ------
+    InputError
+        The file exists and ``resume`` is False; or it is the log of another
+        task, seed or setup; or a row is malformed or out of sequence.
+    """
+    path = Path(path)
+    if path.exists() and not resume:
+        raise InputError("exists; give --resume to continue this log, or another output path", path=path)
+    if not path.exists():
+        with atomic_write(path) as fh:
+            for key, value in meta.items():
+                fh.write(f"# {key}: {value}\n")
+            fh.write(",".join(COLUMNS) + "\n")
+        return SampleLog(path, meta, [])
+    contents = read_log(path)
+    for key in RESUME_KEYS:
+        have, want = contents.meta.get(key), str(meta.get(key))
+        if have != want:
+            raise InputError(f"this log was written with {key} {have!r}, not {want!r}; "
+                             "resume only the log of the same task, seed and setup", path=path, field=key)
+    for k, a in enumerate(contents.attempts):
+        if a.index != k:
+            raise InputError(f"attempt {a.index} where attempt {k} was expected", path=path, field="attempt")
+    if contents.torn:
+        # A run killed in the middle of a row: drop the partial line, it is re-run.
+        with open(path, "r+b") as fh:
+            fh.truncate(contents.complete_bytes)
+            fh.flush()
+            os.fsync(fh.fileno())
+    return SampleLog(path, contents.meta, contents.attempts)

@@ -1,0 +1,194 @@
+"""Running Algorithm 1 many times: setups per process, parallel attempts, the durable log.
+
+``collect_samples`` is what ``taskpose sample`` calls. Attempts run in the
+executor's processes (``taskpose.parallel``); each process builds its setup
+once (``_SETUPS`` cache) and every attempt draws from its own stream
+``item_rng(seed, index)``, so the result of attempt k does not depend on the
+process it ran in. The parent writes attempts in index order (holding back
+those that finish early), so the log is the same for any number of workers,
+and stops after the attempt that brings the valid samples to ``n``.
+"""
+from __future__ import annotations
+
+import importlib
+import itertools
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..parallel import item_rng, make_executor, progress_bar
+from ..tasks import Task, load_task
+from .log import SampleLog, open_log, run_metadata
+from .procedure import TEACH_INDEX, Attempt, MarkerNotSeen, attempt, teach_marker_grasp
+from .setup import Setup
+
+__all__ = ["make_setup", "SETUP_KINDS", "SamplingError", "teach", "collect_samples", "run_jobs", "Job"]
+
+SETUP_KINDS = ("sim", "scripted")
+#: Stop a run when this many attempts in a row were invalid: the cell is not working.
+MAX_CONSECUTIVE_INVALID = 200
+_TEACH_TRIES = 10
+
+
+class SamplingError(RuntimeError):
+    """The cell cannot produce samples (the marker never seen, every attempt faulting)."""
+
+
+def make_setup(task, kind: str = "sim", **options) -> Setup:
+    """A cell for ``task``: ``"sim"`` (``taskpose.sim.make_setup``, imported here, lazily),
+    ``"scripted"`` (``ScriptedSetup``) or ``"package.module:factory"`` (a real cell's factory,
+    called as ``factory(task, **options)``).
+    """
+    task = task if isinstance(task, Task) else load_task(task)
+    if kind == "sim":
+        from .. import sim
+
+        if not hasattr(sim, "make_setup"):
+            raise InputError("the simulated setups (taskpose.sim.make_setup) are not available")
+        return sim.make_setup(task, **options)
+    if kind == "scripted":
+        from .scripted import ScriptedSetup
+
+        return ScriptedSetup(task, **options)
+    if ":" in kind:
+        module, _, name = kind.partition(":")
+        try:
+            factory = getattr(importlib.import_module(module), name)
+        except (ImportError, AttributeError) as exc:
+            raise InputError(f"cannot load setup factory {kind!r}: {exc}", field="setup") from None
+        return factory(task, **options)
+    raise InputError(f"unknown setup {kind!r}; expected one of {list(SETUP_KINDS)} or module:factory",
+                     field="setup")
+
+
+_SETUPS: dict = {}
+
+
+def _setup_key(task: Task, kind: str, options: tuple):
+    return (task.sha256, kind, options)
+
+
+def _cached_setup(task: Task, kind: str, options: tuple) -> Setup:
+    key = _setup_key(task, kind, options)
+    if key not in _SETUPS:
+        _SETUPS[key] = make_setup(task, kind, **dict(options))
+    return _SETUPS[key]
+
+
+@dataclass(frozen=True)
+class Job:
+    """One attempt to run somewhere: picklable, self-contained."""
+
+    task: Task
+    kind: str
+    options: tuple
+    T_marker_grasp: tuple
+    seed: int
+    index: int
+    theta: tuple | None = None
+
+
+def _run_job(job: Job) -> Attempt:
+    setup = _cached_setup(job.task, job.kind, job.options)
+    T = np.array(job.T_marker_grasp, dtype=np.float64).reshape(4, 4)
+    return attempt(setup, T, job.seed, job.index, None if job.theta is None else np.array(job.theta))
+
+
+def run_jobs(executor, jobs):
+    """Run jobs on ``executor``; yields Attempts in completion order (a generator; close it to stop)."""
+    for _, result in executor.map(_run_job, jobs, chunksize=1):
+        yield result
+
+
+def teach(setup: Setup, seed: int) -> np.ndarray:
+    """T_marker_grasp for a run seeded ``seed`` (``teach_marker_grasp`` on its own random streams)."""
+    for k in range(_TEACH_TRIES):
+        try:
+            return teach_marker_grasp(setup, item_rng(seed, TEACH_INDEX + k))
+        except MarkerNotSeen:
+            continue
+    raise SamplingError(f"the marker was not seen in {_TEACH_TRIES} tries; cannot teach the canonical grasp")
+
+
+def _options_tuple(options) -> tuple:
+    return tuple(sorted((options or {}).items()))
+
+
+def collect_samples(task, n: int, out, *, seed: int = 0, setup: str = "sim", setup_options=None,
+                    resume: bool = False, executor=None, workers: int | None = 1,
+                    progress: bool = True) -> SampleLog:
+    """Algorithm 1 until ``n`` valid samples are in the log ``out``.
+
+    Parameters
+    ----------
+    task : Task or name / path
+    n : int, valid samples wanted (invalid attempts are logged but not counted)
+    out : path of the sample log
+    seed : int, run seed; attempt k uses ``item_rng(seed, k)``
+    setup : "sim", "scripted" or "module:factory" (see ``make_setup``)
+    setup_options : dict of keyword arguments for the setup factory (must be picklable with workers)
+    resume : bool, continue an existing log of the same task, seed and setup
+    executor : a ``taskpose.parallel`` Executor, else one is made with ``workers``
+    progress : bool, show a progress bar (stderr)
+
+    Returns
+    -------
+    SampleLog, closed; ``.attempts`` holds every attempt of the log.
+    """
+    task = task if isinstance(task, Task) else load_task(task)
+    if int(n) < 1:
+        raise InputError(f"the number of samples must be >= 1, got {n}", field="n")
+    options = _options_tuple(setup_options)
+    local = _cached_setup(task, setup, options)
+    meta = run_metadata(task, local.name, local.version, seed, np.eye(4))
+    path = Path(out)
+    if resume and path.exists():
+        log = open_log(path, meta, resume=True)
+        T_marker_grasp = np.array([float(v) for v in log.meta["T_marker_grasp"].split()]).reshape(4, 4)
+    else:
+        T_marker_grasp = teach(local, seed)
+        meta["T_marker_grasp"] = run_metadata(task, "", "", seed, T_marker_grasp)["T_marker_grasp"]
+        log = open_log(path, meta, resume=resume)
+    with log:
+        if log.n_valid >= n:
+            return log
+        own = executor is None
+        executor = make_executor(workers) if own else executor
+        T_flat = tuple(float(v) for v in T_marker_grasp.ravel())
+        jobs = (Job(task, setup, options, T_flat, int(seed), k) for k in itertools.count(log.next_index))
+        bar = progress_bar(total=n, desc=f"sample {task.name}", unit="sample", initial=log.n_valid) \
+            if progress else None
+        pending: dict[int, Attempt] = {}
+        start, done_here, invalid_run = time.perf_counter(), 0, 0
+        n_success = sum(a.y for a in log.attempts if a.valid)
+        results = run_jobs(executor, jobs)
+        try:
+            for result in results:
+                pending[result.index] = result
+                while log.next_index in pending and log.n_valid < n:
+                    a = pending.pop(log.next_index)
+                    log.append(a)
+                    done_here += 1
+                    invalid_run = 0 if a.valid else invalid_run + 1
+                    n_success += a.valid and a.y
+                    if bar is not None:
+                        if a.valid:
+                            bar.update(1)
+                        rate = n_success / max(log.n_valid, 1)
+                        bar.set_postfix_str(f"success {rate:.1%}, {done_here / (time.perf_counter() - start):.2f} "
+                                            f"attempts/s, invalid {log.next_index - log.n_valid}", refresh=False)
+                    if invalid_run >= MAX_CONSECUTIVE_INVALID:
+                        raise SamplingError(f"{invalid_run} attempts in a row were invalid (last: {a.reason}); "
+                                            "the cell is not working")
+                if log.n_valid >= n:
+                    break
+        finally:
+            results.close()
+            if bar is not None:
+                bar.close()
+            if own:
+                executor.close()
+    return log
