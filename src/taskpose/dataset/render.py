@@ -114,6 +114,7 @@ class Renderer:
         self._scene = o3d.t.geometry.RaycastingScene()
         self._geom_to_obj: dict[int, int] = {}
         self._world_meshes = []
+        self._alone: dict[int, object] = {}  # one-object scenes for silhouettes, built on demand
         for k, obj in enumerate(self.objects):
             T = np.asarray(obj.T_world_model, dtype=np.float64)
             v = np.asarray(obj.mesh.vertices, dtype=np.float64) @ T[:3, :3].T + T[:3, 3]
@@ -168,23 +169,19 @@ class Renderer:
         bbox : (x, y, w, h) of the silhouette in pixel coordinates (may extend beyond the image)
         """
         o3d = self._o3d
-        v, f = self._world_meshes[index]
         T = np.asarray(T_world_sensor, dtype=np.float64)
-        p = (v.astype(np.float64) - T[:3, 3]) @ T[:3, :3]
         H, W = camera.height, camera.width
         mask = np.zeros((H, W), dtype=bool)
-        front = p[:, 2] > 1e-6
-        if not front.any():
+        window = self.window(index, camera, T, margin=1, clip=2 * max(H, W))
+        if window is None:
             return mask, 0, (0, 0, 0, 0)
-        uv = (p[front, :2] / p[front, 2:]) * np.diag(camera.K)[:2] + camera.K[:2, 2]
-        # A margin of a pixel; the window may extend past the image (truncated objects).
-        lim = 2 * max(H, W)
-        u0, v0 = np.clip(np.floor(uv.min(0)).astype(int) - 1, -lim, lim)
-        u1, v1 = np.clip(np.ceil(uv.max(0)).astype(int) + 2, -lim, lim)
-        scene = o3d.t.geometry.RaycastingScene()
-        scene.add_triangles(o3d.core.Tensor(v), o3d.core.Tensor(f))
+        u0, v0, u1, v1 = window
+        if index not in self._alone:
+            v, f = self._world_meshes[index]
+            self._alone[index] = o3d.t.geometry.RaycastingScene()
+            self._alone[index].add_triangles(o3d.core.Tensor(v), o3d.core.Tensor(f))
         rays = pixel_rays(camera, T, (u0, v0, u1, v1))
-        t, _, _ = self._cast(scene, rays)
+        t, _, _ = self._cast(self._alone[index], rays)
         sil = np.isfinite(t)
         count = int(sil.sum())
         if count == 0:
@@ -197,6 +194,29 @@ class Renderer:
         if iu1 > iu0 and iv1 > iv0:
             mask[iv0:iv1, iu0:iu1] = sil[iv0 - v0:iv1 - v0, iu0 - u0:iu1 - u0]
         return mask, count, bbox
+
+    def window(self, index: int, camera: Camera, T_world_sensor, margin: int = 1, clip: int | None = None):
+        """Pixel box (u0, v0, u1, v1), end exclusive, around the projection of object ``index``;
+        clipped to the image unless ``clip`` (pixels beyond the border) is given; None when the
+        object is behind the camera or out of the image."""
+        v, _ = self._world_meshes[index]
+        T = np.asarray(T_world_sensor, dtype=np.float64)
+        p = (v.astype(np.float64) - T[:3, 3]) @ T[:3, :3]
+        front = p[:, 2] > 1e-6
+        if not front.any():
+            return None
+        uv = (p[front, :2] / p[front, 2:]) * np.diag(camera.K)[:2] + camera.K[:2, 2]
+        lo = np.floor(uv.min(0)).astype(int) - margin
+        hi = np.ceil(uv.max(0)).astype(int) + margin + 1
+        if clip is None:
+            lo = np.maximum(lo, 0)
+            hi = np.minimum(hi, [camera.width, camera.height])
+        else:
+            lo = np.clip(lo, -clip, clip)
+            hi = np.clip(hi, -clip, clip)
+        if (hi <= lo).any():
+            return None
+        return int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
 
     def occluded(self, origins, targets) -> np.ndarray:
         """(N,) bool: whether the segment from each origin to its target point hits the scene
