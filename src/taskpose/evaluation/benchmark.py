@@ -1,0 +1,301 @@
+"""The evaluation run: results files in, scores, summary, tables and figures out.
+
+``evaluate`` scores every results file of a dataset and writes to ``out``::
+
+    scores.csv      one row per targeted ground-truth instance and method
+    summary.csv     aggregates per method, task and setting (with 95% intervals)
+    summary.json    the same, with the dataset and task facts, the results files'
+                    defects and matching counts, versions and parameters
+    defects.csv     every rejected results row, with its reason
+    table.md, table.tex, table.txt   the paper's Table comparison1
+    figures/*.png, *.pdf
+
+``benchmark`` runs the estimators first (``taskpose.estimators.run_estimation``),
+then ``evaluate``, then writes the HTML report.
+"""
+from __future__ import annotations
+
+import csv
+import datetime as _dt
+import json
+import math
+import platform
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from ..files import atomic_write, sha256_file
+from ..parallel import progress_bar
+from . import figures as figs
+from . import tables
+from .results import read_results
+from .scoring import SCORE_COLUMNS, SETTINGS, EvaluationContext, score_results, summarize
+
+__all__ = ["evaluate", "benchmark", "versions", "dataset_facts", "task_facts", "write_csv", "jsonable"]
+
+SUMMARY_VERSION = 1
+
+
+def versions() -> dict:
+    """Versions of taskpose and the libraries behind the numbers."""
+    out = {"python": sys.version.split()[0], "platform": platform.platform()}
+    import importlib
+
+    for name in ("taskpose", "numpy", "scipy", "matplotlib", "open3d", "trimesh"):
+        try:
+            mod = sys.modules.get(name) or importlib.import_module(name)
+            out[name] = str(getattr(mod, "__version__", "?"))
+        except Exception:  # reported as missing, never fatal
+            out[name] = "not installed"
+    return out
+
+
+def jsonable(x):
+    """Plain JSON types; NaN and infinities become None (valid JSON for any reader)."""
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (str, int, bool)) or x is None:
+        return x
+    return str(x)
+
+
+def write_csv(path, rows, columns) -> None:
+    """Write dict rows atomically; NaN as empty cells."""
+    with atomic_write(path, newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(columns)
+        for r in rows:
+            w.writerow(["" if isinstance(r.get(c), float) and not math.isfinite(r[c]) else
+                        (f"{r[c]:.9g}" if isinstance(r.get(c), float) else r.get(c, "")) for c in columns])
+
+
+def dataset_facts(dataset, targets) -> dict:
+    """What the report says about the dataset: root, objects, targets per task and setting."""
+    counts = {}
+    for t in targets:
+        key = (t.task or "-", t.setting or "-")
+        counts[key] = counts.get(key, 0) + int(t.inst_count)
+    facts = {"root": str(getattr(dataset, "root", "")), "type": type(dataset).__name__,
+             "obj_ids": [int(o) for o in getattr(dataset, "obj_ids", [])],
+             "images": len({(t.scene_id, t.im_id) for t in targets}), "targets": len(targets),
+             "instances": int(sum(t.inst_count for t in targets)),
+             "instances_per_task_setting": [{"task": k[0], "setting": k[1], "instances": v}
+                                            for k, v in sorted(counts.items())]}
+    diam = {}
+    for o in facts["obj_ids"]:
+        try:
+            diam[str(o)] = float(dataset.model_info(o).get("diameter", float("nan")))
+        except Exception:
+            diam[str(o)] = None
+    facts["diameters_m"] = diam
+    return facts
+
+
+def task_facts(ctx: EvaluationContext) -> dict:
+    """Per task: part, gripper, criterion, limits, symmetries, its model's file and hash."""
+    out = {}
+    for name, task in sorted(ctx.tasks().items()):
+        f = {"part": task.part, "obj_id": int(task.obj_id), "gripper": task.gripper, "criterion": task.criterion,
+             "limits": np.asarray(task.limits).tolist(), "tau_t_m": task.tau_t, "tau_r_rad": task.tau_r,
+             "symmetries": int(len(task.symmetries)), "T_model_grasp_is_identity":
+             bool(np.allclose(task.T_model_grasp, np.eye(4))), "description": task.description}
+        try:
+            path = Path(ctx.dataset.task_model(name))
+            f["model"], f["model_sha256"] = str(path), sha256_file(path)
+        except Exception as exc:
+            f["model"], f["model_error"] = None, f"{type(exc).__name__}: {exc}"
+        bw = getattr(ctx._models.get(name), "bandwidth_", None)
+        if bw is not None:
+            f["bandwidth"] = np.asarray(bw).tolist()
+        out[name] = f
+    return out
+
+
+def _unique_names(results):
+    """Two files naming the same method become ``name`` and ``name-2``."""
+    seen, out = {}, []
+    for res in results:
+        n = seen.get(res.method, 0)
+        seen[res.method] = n + 1
+        out.append(replace(res, method=f"{res.method}-{n + 1}") if n else res)
+    return out
+
+
+def _draw_figures(out, rows, ctx, controlled, log):
+    """Every figure the data allows; a figure that fails is logged, not fatal."""
+    fig_dir = out / "figures"
+    written = []
+    tasks = sorted({r["task"] for r in rows if r["task"]})
+
+    def attempt(name, fn, *args, **kw):
+        try:
+            written.extend(str(p.relative_to(out)) for p in fn(*args, **kw))
+        except Exception as exc:
+            log.append(f"figure {name}: {type(exc).__name__}: {exc}")
+
+    for task in tasks:
+        if any(r["task"] == task and r["status"] == "ok" for r in rows):
+            attempt(f"adc_vs_gp_{task}", figs.fig_adc_vs_gp, rows, task, fig_dir / f"adc_vs_gp_{task}")
+    series = {}
+    for task in tasks:
+        for method in dict.fromkeys(r["method"] for r in rows):
+            sel = [r for r in rows if r["task"] == task and r["method"] == method and r["status"] == "ok"]
+            if sel:
+                series.setdefault(task, []).append((method, [r["adc_m"] for r in sel], [r["p"] for r in sel]))
+    curves = {}
+    for task in tasks:
+        t = ctx.tasks().get(task)
+        model = ctx.model(task) if t is not None else None
+        if model is None:
+            continue
+        try:
+            curves[task] = figs.controlled_curves(t, model, ctx.points(t.obj_id))
+        except Exception as exc:
+            log.append(f"controlled curves {task}: {type(exc).__name__}: {exc}")
+            continue
+        ctl = (controlled or {}).get(task)
+        attempt(f"model_slices_{task}", figs.fig_model_slices, model, t, fig_dir / f"model_slices_{task}",
+                controlled=ctl)
+        v = np.concatenate([c[2] for c in curves[task].values()])
+        p = np.concatenate([c[1] for c in curves[task].values()])
+        series.setdefault(task, []).append(("controlled", v, p))
+    if series:
+        attempt("succ_adc_xyplot", figs.fig_succ_adc_xyplot, series, fig_dir / "succ_adc_xyplot")
+    if curves:
+        attempt("controlled_adc_vs_gp", figs.fig_controlled_adc_vs_gp, curves, fig_dir / "controlled_adc_vs_gp")
+    return written
+
+
+def evaluate(dataset, results, out, *, models=None, targets=None, n_boot=1000, seed=0, bop_errors=True,
+             figures=True, model_points="cloud", max_points=5000, obj_id=None, controlled=None,
+             progress=True) -> dict:
+    """Score results files and write scores, summary, tables and figures to ``out``.
+
+    Parameters
+    ----------
+    dataset : a BopDataset (``taskpose.dataset.load_dataset``) or a path to one
+    results : list of paths (BOP CSV files or 4x4-matrix folders), or
+        ``(name, path)`` pairs to name the methods explicitly
+    out : output folder (created)
+    models : dict task name -> object with ``predict_proba``, optional (default: the
+        dataset's task models)
+    targets : list of Target, default the dataset's
+    n_boot, seed : bootstrap resamples and seed of every 95% interval
+    bop_errors : also MSSD and MSPD
+    figures : draw the figures
+    model_points, max_points : the model points of ADC (see ``EvaluationContext``)
+    obj_id : object of matrix files whose names give none
+    controlled : dict task -> path of a controlled per-axis experiment CSV (Fig. 1)
+
+    Returns
+    -------
+    the summary document (also written as ``summary.json``)
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if isinstance(dataset, (str, Path)):
+        from ..dataset import load_dataset
+
+        dataset = load_dataset(dataset)
+    ctx = EvaluationContext(dataset, models=models, model_points=model_points, max_points=max_points, seed=seed)
+    targets = list(dataset.targets() if targets is None else targets)
+    loaded = []
+    for item in results:
+        name, path = item if isinstance(item, tuple) else (None, item)
+        loaded.append(read_results(path, method=name, obj_id=obj_id))
+    loaded = _unique_names(loaded)
+    rows, files, defects, log = [], [], [], []
+    n_slots = int(sum(t.inst_count for t in targets))
+    bar = progress_bar(n_slots * len(loaded), "evaluate") if progress else None
+    try:
+        for res in loaded:
+            mine, counts = score_results(ctx, res, targets, bop_errors=bop_errors, bar=bar)
+            rows.extend(mine)
+            p = Path(res.path)
+            files.append({"method": res.method, "path": res.path, "name": p.name,
+                          "sha256": sha256_file(p) if p.is_file() else None,
+                          "estimates_read": len(res.estimates), "rows_rejected": len(res.defects),
+                          "defects": res.defect_counts(), "matching": counts.to_dict(),
+                          "row_status": {s: sum(r["status"] == s for r in mine)
+                                         for s in dict.fromkeys(r["status"] for r in mine)}})
+            defects.extend({"method": res.method, "file": p.name, "row": d.row, "kind": d.kind,
+                            "message": d.message} for d in res.defects)
+    finally:
+        if bar is not None:
+            bar.close()
+    write_csv(out / "scores.csv", rows, SCORE_COLUMNS)
+    write_csv(out / "defects.csv", defects, ("method", "file", "row", "kind", "message"))
+    aggregates = summarize(rows, n_boot=n_boot, seed=seed)
+    agg_cols = list(aggregates[0]) if aggregates else ["method", "task", "setting"]
+    write_csv(out / "summary.csv", aggregates, agg_cols)
+    tfacts = task_facts(ctx)
+    heading = {k: {"part": v["part"], "gripper": v["gripper"]} for k, v in tfacts.items()}
+    with atomic_write(out / "table.md") as fh:
+        fh.write(tables.markdown_table(aggregates, heading))
+    with atomic_write(out / "table.tex") as fh:
+        fh.write(tables.latex_table(aggregates, heading))
+    with atomic_write(out / "table.txt") as fh:
+        fh.write(tables.terminal_table(aggregates, heading))
+    written = _draw_figures(out, rows, ctx, controlled, log) if figures else []
+    doc = {"format": "taskpose-evaluation", "version": SUMMARY_VERSION,
+           "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+           "parameters": {"n_boot": n_boot, "seed": seed, "bop_errors": bop_errors, "model_points": model_points,
+                          "max_points": max_points, "settings": list(SETTINGS), "p_success": 0.9,
+                          "best_fraction": 0.25, "matching_error": "ADC"},
+           "versions": versions(), "dataset": dataset_facts(dataset, targets), "tasks": tfacts,
+           "results": files, "aggregates": aggregates, "figures": written,
+           "model_errors": dict(ctx.model_errors), "log": log}
+    doc = jsonable(doc)
+    with atomic_write(out / "summary.json") as fh:
+        json.dump(doc, fh, indent=1)
+    return doc
+
+
+def benchmark(dataset, methods, out, *, workers=None, refine=None, crop_to_mask=False, report=True,
+              params=None, **evaluate_kw) -> dict:
+    """Estimate with each method, evaluate, and write the report (``out/report.html``).
+
+    Parameters
+    ----------
+    dataset : BopDataset or path
+    methods : list of estimator names (``taskpose.estimators.available_estimators()``)
+    out : output folder; results go to ``out/results/<method>.csv`` (resumable)
+    workers, refine, crop_to_mask : passed to ``run_estimation``
+    params : dict method -> dict of estimator parameters, optional
+    evaluate_kw : passed to ``evaluate``
+    """
+    from ..estimators import run_estimation
+
+    out = Path(out)
+    if isinstance(dataset, (str, Path)):
+        from ..dataset import load_dataset
+
+        dataset = load_dataset(dataset)
+    paths = []
+    for method in methods:
+        csv_path = out / "results" / f"{method}.csv"
+        kw = {}
+        if params and method in params:
+            kw["params"] = params[method]
+        run_estimation(dataset, method, csv_path, workers=workers, refine=refine, crop_to_mask=crop_to_mask, **kw)
+        paths.append((method, csv_path))
+    doc = evaluate(dataset, paths, out, **evaluate_kw)
+    doc["benchmark"] = {"methods": list(methods), "workers": workers, "refine": refine,
+                        "crop_to_mask": crop_to_mask}
+    with atomic_write(out / "summary.json") as fh:
+        json.dump(jsonable(doc), fh, indent=1)
+    if report:
+        from .report import write_report
+
+        write_report(out, out / "report.html")
+    return doc

@@ -1,0 +1,265 @@
+"""The paper's figures (matplotlib, Agg; each written as PNG and PDF).
+
+- ``fig_adc_vs_gp``: ADC (green) and success probability (red) of every test
+  image of a task, sorted by ADC, one panel per method (paper Fig. adc_vs_gp).
+- ``fig_controlled_adc_vs_gp``: ADC and p under a controlled displacement
+  along each axis of the grasp frame, from the task model and the part
+  model; rotations left, translations right (Fig. controlled_adc_vs_gp).
+- ``fig_succ_adc_xyplot``: p against ADC, one panel per task (Fig. succ_adc_xyplot).
+- ``fig_model_slices``: the task model along each of the six axes through the
+  canonical grasp, with the validated success rate of a controlled
+  experiment beside it when given (Fig. 1, pull_figure).
+
+Figures are built on ``matplotlib.figure.Figure`` (no pyplot state), so
+they can be drawn from any thread or process.
+"""
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from ..errors import InputError
+from ..se3 import phi
+from . import metrics
+
+__all__ = ["AXES", "save_figure", "controlled_curves", "fig_adc_vs_gp", "fig_controlled_adc_vs_gp",
+           "fig_succ_adc_xyplot", "fig_model_slices", "read_controlled"]
+
+AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
+AXIS_COLORS = ("tab:red", "tab:green", "tab:blue")
+ADC_COLOR, P_COLOR = "tab:green", "tab:red"
+
+
+def save_figure(fig: Figure, stem) -> list[Path]:
+    """Write ``fig`` to ``stem.png`` (120 dpi) and ``stem.pdf``; returns both paths."""
+    stem = Path(stem)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    out = []
+    for ext, kw in ((".png", {"dpi": 120}), (".pdf", {})):
+        path = stem.with_suffix(ext)
+        tmp = path.with_name(f".{path.name}.tmp{ext}")
+        fig.savefig(tmp, **kw)  # constrained layout already fits; "tight" would draw twice
+        tmp.replace(path)
+        out.append(path)
+    return out
+
+
+def _grid(n, ncols):
+    ncols = max(1, min(ncols, n))
+    return (n + ncols - 1) // ncols, ncols
+
+
+def fig_adc_vs_gp(rows, task, stem, methods=None, ncols=3):
+    """ADC and p of all images of ``task``, sorted by ADC, one panel per method.
+
+    Parameters
+    ----------
+    rows : score rows (``scoring.score_results``); those with an estimate are drawn
+    task : str, the task to draw
+    stem : output path without extension
+    methods : order of the panels (default: order of appearance)
+
+    Returns
+    -------
+    list of written paths (PNG, PDF)
+    """
+    sel = [r for r in rows if r["task"] == task and r["status"] == "ok"]
+    methods = methods or list(dict.fromkeys(r["method"] for r in rows if r["task"] == task))
+    if not methods:
+        raise ValueError(f"no scored rows for task {task!r}")
+    nr, nc = _grid(len(methods), ncols)
+    fig = Figure(figsize=(4.2 * nc, 2.8 * nr), layout="constrained")
+    axes = fig.subplots(nr, nc, squeeze=False).ravel()
+    for ax, method in zip(axes, methods):
+        mine = sorted((r for r in sel if r["method"] == method), key=lambda r: r["adc_m"])
+        x = np.arange(len(mine))
+        ax.plot(x, [r["adc_m"] for r in mine], ".", color=ADC_COLOR, ms=4, label="ADC")
+        ax.set_ylabel("ADC (m)", color=ADC_COLOR)
+        ax.set_xlabel("image (sorted by ADC)")
+        ax.set_title(str(method))
+        ax2 = ax.twinx()
+        ax2.plot(x, [r["p"] for r in mine], ".", color=P_COLOR, ms=4, label="p")
+        ax2.set_ylim(-0.05, 1.05)
+        ax2.set_ylabel("success probability", color=P_COLOR)
+        if not mine:
+            ax.text(0.5, 0.5, "no estimates", transform=ax.transAxes, ha="center", va="center")
+    for ax in axes[len(methods):]:
+        ax.set_visible(False)
+    fig.suptitle(f"ADC (green) and success probability (red), {task}")
+    return save_figure(fig, stem)
+
+
+def controlled_curves(task, model, points, n=61, span=1.0):
+    """p and ADC under a displacement along each grasp-frame axis alone.
+
+    The estimate is ``T_est = G · Φ(v e_k) · G⁻¹`` (ground truth = identity),
+    v over ``span`` times the task's sampling limits on axis k.
+
+    Returns
+    -------
+    dict axis -> (values (n,) m or rad, p (n,), adc (n,) m)
+    """
+    G = np.asarray(task.T_model_grasp, dtype=np.float64)
+    Ginv = np.linalg.inv(G)
+    out = {}
+    for k, axis in enumerate(AXES):
+        lo, hi = np.asarray(task.limits, dtype=np.float64)[k] * span
+        values = np.linspace(lo, hi, n)
+        theta = np.zeros((n, 6))
+        theta[:, k] = values
+        p = np.asarray(model.predict_proba(theta), dtype=np.float64).reshape(-1)
+        adc = np.array([metrics.adc(G @ phi(th) @ Ginv, np.eye(4), points) for th in theta])
+        out[axis] = (values, p, adc)
+    return out
+
+
+def fig_controlled_adc_vs_gp(curves_by_task, stem):
+    """ADC and p under controlled single-axis displacement; one row per task.
+
+    Parameters
+    ----------
+    curves_by_task : dict task name -> ``controlled_curves`` output
+    stem : output path without extension
+    """
+    if not curves_by_task:
+        raise ValueError("no task curves to draw")
+    names = list(curves_by_task)
+    fig = Figure(figsize=(9, 2.6 * len(names)), layout="constrained")
+    axes = fig.subplots(len(names), 2, squeeze=False)
+    for i, name in enumerate(names):
+        curves = curves_by_task[name]
+        for j, (group, scale, unit) in enumerate(((("rx", "ry", "rz"), np.degrees(1.0), "deg"),
+                                                  (("tx", "ty", "tz"), 1000.0, "mm"))):
+            ax = axes[i, j]
+            ax2 = ax.twinx()
+            for axis, color in zip(group, AXIS_COLORS):
+                if axis not in curves:
+                    continue
+                v, p, adc = curves[axis]
+                ax.plot(np.asarray(v) * scale, p, "-", color=color, label=f"p, {axis}")
+                ax2.plot(np.asarray(v) * scale, adc, "--", color=color, lw=1, label=f"ADC, {axis}")
+            ax.set_ylim(-0.05, 1.05)
+            ax.set_ylabel("success probability")
+            ax2.set_ylabel("ADC (m), dashed")
+            ax.set_xlabel(f"displacement ({unit})")
+            ax.set_title(f"{name}: {'rotation' if j == 0 else 'translation'}")
+            ax.legend(fontsize=7, loc="lower left")
+    return save_figure(fig, stem)
+
+
+def fig_succ_adc_xyplot(series_by_task, stem, ncols=2):
+    """Success probability against ADC, one panel per task.
+
+    Parameters
+    ----------
+    series_by_task : dict task -> list of (label, adc (n,) m, p (n,)); the label
+        "controlled" marks the single-axis sweeps, drawn grey underneath
+    stem : output path without extension
+    """
+    if not series_by_task:
+        raise ValueError("no series to draw")
+    names = list(series_by_task)
+    nr, nc = _grid(len(names), ncols)
+    fig = Figure(figsize=(4.2 * nc, 3.2 * nr), layout="constrained")
+    axes = fig.subplots(nr, nc, squeeze=False).ravel()
+    for ax, name in zip(axes, names):
+        for label, adc, p in series_by_task[name]:
+            if label == "controlled":  # the single-axis sweeps: background for the images' points
+                ax.scatter(adc, p, s=5, color="0.7", zorder=0, label="controlled, one axis")
+            else:
+                ax.scatter(adc, p, s=10, alpha=0.7, label=str(label))
+        ax.set_xscale("symlog", linthresh=1e-3)
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_xlabel("ADC (m)")
+        ax.set_ylabel("success probability")
+        ax.set_title(str(name))
+        ax.legend(fontsize=7)
+    for ax in axes[len(names):]:
+        ax.set_visible(False)
+    return save_figure(fig, stem)
+
+
+def read_controlled(path):
+    """A controlled per-axis experiment as {axis: (values (n,), success rate (n,), trials (n,))}.
+
+    CSV with ``#`` comment lines and a header holding ``axis`` (tx ... rz or
+    0-5) and ``value`` (m or rad), and either ``rate`` (or ``p``), or
+    ``successes`` and ``trials``, or ``y`` (one row per trial, 0/1).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("controlled experiment file not found", path=path)
+    with open(path, newline="") as fh:
+        lines = [line for line in fh if line.strip() and not line.lstrip().startswith("#")]
+    reader = csv.DictReader(lines)
+    cols = set(reader.fieldnames or [])
+    if not {"axis", "value"} <= cols:
+        raise InputError(f"expected columns axis and value, got {sorted(cols)}", path=path)
+    acc = {}
+    for i, rec in enumerate(reader, 2):
+        axis = rec["axis"].strip()
+        if axis.isdigit() and int(axis) < 6:
+            axis = AXES[int(axis)]
+        if axis not in AXES:
+            raise InputError(f"unknown axis {axis!r}; expected one of {list(AXES)}", path=path, row=i, field="axis")
+        try:
+            value = float(rec["value"])
+            if "successes" in cols and "trials" in cols:
+                s, n = float(rec["successes"]), float(rec["trials"])
+            elif "rate" in cols or "p" in cols:
+                s, n = float(rec.get("rate", rec.get("p"))), 1.0
+            elif "y" in cols:
+                s, n = float(rec["y"]), 1.0
+            else:
+                raise InputError("expected rate, p, successes+trials or y columns", path=path)
+        except ValueError as exc:
+            raise InputError(f"not a number: {exc}", path=path, row=i) from None
+        a = acc.setdefault(axis, {})
+        cur = a.setdefault(value, [0.0, 0.0])
+        cur[0] += s
+        cur[1] += n
+    out = {}
+    for axis, a in acc.items():
+        v = np.array(sorted(a))
+        out[axis] = (v, np.array([a[x][0] / a[x][1] for x in v]), np.array([a[x][1] for x in v]))
+    return out
+
+
+def fig_model_slices(model, task, stem, controlled=None, n=201, title=None):
+    """The task model along each axis through the canonical grasp (paper Fig. 1).
+
+    Parameters
+    ----------
+    model : object with ``predict_proba``
+    task : Task (its ``limits`` set the range of each slice)
+    stem : output path without extension
+    controlled : dict from ``read_controlled`` (or a path to read), optional:
+        the measured success rate, drawn in yellow beside the model's curve
+    """
+    if controlled is not None and not isinstance(controlled, dict):
+        controlled = read_controlled(controlled)
+    lim = np.asarray(task.limits, dtype=np.float64)
+    fig = Figure(figsize=(10, 5.2), layout="constrained")
+    axes = fig.subplots(2, 3).ravel()
+    for k, (ax, axis) in enumerate(zip(axes, AXES)):
+        lo, hi = lim[k]
+        pad = 0.15 * (hi - lo)
+        v = np.linspace(lo - pad, hi + pad, n)
+        theta = np.zeros((n, 6))
+        theta[:, k] = v
+        p = np.asarray(model.predict_proba(theta), dtype=np.float64).reshape(-1)
+        scale, unit = (1000.0, "mm") if k < 3 else (np.degrees(1.0), "deg")
+        ax.plot(v * scale, p, color=AXIS_COLORS[k % 3], label="model")
+        if controlled and axis in controlled:
+            cv, rate, _ = controlled[axis]
+            ax.plot(np.asarray(cv) * scale, rate, "o-", color="gold", ms=4, label="measured")
+        ax.axvspan(lo * scale, hi * scale, color="0.92", zorder=0)
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_xlabel(f"{axis} ({unit})")
+        ax.set_ylabel("P(X=1 | θ)")
+        ax.legend(fontsize=7)
+    fig.suptitle(title or f"{task.name}: success probability along each axis (grey: sampling limits)")
+    return save_figure(fig, stem)

@@ -1,0 +1,226 @@
+"""One self-contained HTML page from an evaluation folder (``evaluate``'s output).
+
+The page holds the paper's table, the aggregates with their 95% intervals,
+every figure (PNG, base64-embedded), the dataset and task facts, what was
+wrong in each results file, and the versions and parameters used. It loads
+nothing from elsewhere and runs no script. Every string that comes from an
+input (method names, file names, task names, messages) is HTML-escaped.
+"""
+from __future__ import annotations
+
+import base64
+import csv
+import json
+from html import escape
+from pathlib import Path
+
+from ..errors import InputError
+from ..files import atomic_write
+from . import tables
+
+__all__ = ["render_report", "write_report"]
+
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2em auto;max-width:1200px;
+color:#222;padding:0 1em}
+h1{font-size:1.6em}h2{font-size:1.25em;margin-top:1.8em;border-bottom:1px solid #ccc}
+table{border-collapse:collapse;margin:0.6em 0;font-size:0.9em}
+th,td{border:1px solid #ccc;padding:3px 7px;text-align:right}th{background:#f2f2f2}
+td.l,th.l{text-align:left}figure{margin:1em 0}figure img{max-width:100%;border:1px solid #ddd}
+figcaption{font-size:0.9em;color:#555}code{font-size:0.9em}.warn{color:#a40}
+"""
+
+CAPTIONS = {
+    "adc_vs_gp": "ADC pose error (green) and success probability (red) of all test images, sorted by ADC, "
+                 "one panel per method (paper Fig. adc_vs_gp).",
+    "controlled_adc_vs_gp": "ADC and success probability under a controlled displacement along each axis of "
+                            "the grasp frame, from the task model and the part model (Fig. controlled_adc_vs_gp).",
+    "succ_adc_xyplot": "Success probability against ADC, per task: ADC does not rank poses by success "
+                       "(Fig. succ_adc_xyplot).",
+    "model_slices": "The task model along each axis through the canonical grasp, with the measured success "
+                    "rate of a controlled experiment when one was given (Fig. 1).",
+}
+
+
+def _fmt(x, digits=3):
+    if x is None:
+        return "–"
+    if isinstance(x, float):
+        return f"{x:.{digits}g}"
+    return escape(str(x))
+
+
+def _kv_table(d):
+    rows = "".join(f"<tr><th class='l'>{escape(str(k))}</th><td class='l'>{_fmt(v)}</td></tr>" for k, v in d.items())
+    return f"<table>{rows}</table>"
+
+
+def _paper_table(doc):
+    aggs = doc.get("aggregates", [])
+    if not aggs:
+        return "<p class='warn'>No aggregates: nothing was scored.</p>"
+    task_f = doc.get("tasks", {})
+    task_names, methods, cells = tables.table_cells(aggs)
+    html = []
+    for t in task_names:
+        f = task_f.get(t, {})
+        html.append(f"<h3>{escape(t)}: {escape(str(f.get('part', '')))} "
+                    f"({escape(str(f.get('gripper', '')))})</h3>")
+        head = "".join(f"<th>{escape(c)}</th>" for c in tables.COLUMNS)
+        html.append("<table class='paper'><tr><th class='l' rowspan='2'>Method</th>"
+                    "<th colspan='4'>Average success probability</th><th>%{p&ge;0.9}</th>"
+                    "<th colspan='2'>ADC (m)</th></tr>"
+                    f"<tr>{head}</tr>")
+        for m in methods:
+            html.append(f"<tr><td class='l'>{escape(m)}</td>"
+                        + "".join(f"<td>{escape(c)}</td>" for c in cells[(m, t)]) + "</tr>")
+        html.append("</table>")
+    return "\n".join(html)
+
+
+def _ci(a, key, digits=3):
+    v, lo, hi = a.get(key), a.get(key + "_lo"), a.get(key + "_hi")
+    if v is None:
+        return "–"
+    if lo is None or hi is None:
+        return _fmt(v, digits)
+    return f"{_fmt(v, digits)} [{_fmt(lo, digits)}, {_fmt(hi, digits)}]"
+
+
+def _aggregate_table(doc):
+    aggs = doc.get("aggregates", [])
+    head = ("method", "task", "setting", "n", "missing", "avg p [95% CI]", "share p≥0.9 [95% CI]",
+            "avg ADC m [95% CI]", "best-25% ADC m [95% CI]", "Spearman ρ(ADC, p)")
+    out = ["<table><tr>" + "".join(f"<th>{escape(h)}</th>" for h in head) + "</tr>"]
+    for a in aggs:
+        cells = [escape(str(a.get("method"))), escape(str(a.get("task"))), escape(str(a.get("setting"))),
+                 _fmt(a.get("n")), _fmt(a.get("n_missing")), _ci(a, "avg_p"), _ci(a, "share_p90"),
+                 _ci(a, "avg_adc"), _ci(a, "best25_adc"), _fmt(a.get("spearman_rho"))]
+        out.append("<tr>" + "".join(f"<td class='l'>{c}</td>" if i < 3 else f"<td>{c}</td>"
+                                    for i, c in enumerate(cells)) + "</tr>")
+    out.append("</table>")
+    return "\n".join(out)
+
+
+def _results_table(doc, defects):
+    files = doc.get("results", [])
+    kinds = sorted({k for f in files for k in f.get("defects", {})})
+    match_keys = ("matched", "missing", "duplicates", "extras", "other_objects", "absent_images", "gt_missing")
+    head = ["method", "file", "estimates read", "rows rejected"] + [f"rejected: {k}" for k in kinds] + list(match_keys)
+    out = ["<table><tr>" + "".join(f"<th>{escape(h)}</th>" for h in head) + "</tr>"]
+    for f in files:
+        cells = [escape(str(f.get("method"))), escape(str(f.get("name"))), _fmt(f.get("estimates_read")),
+                 _fmt(f.get("rows_rejected"))] + [_fmt(f.get("defects", {}).get(k, 0)) for k in kinds] + \
+                [_fmt(f.get("matching", {}).get(k, 0)) for k in match_keys]
+        out.append("<tr>" + "".join(f"<td class='l'>{c}</td>" if i < 2 else f"<td>{c}</td>"
+                                    for i, c in enumerate(cells)) + "</tr>")
+    out.append("</table>")
+    if defects:
+        out.append(f"<p>First {min(len(defects), 50)} of {len(defects)} rejected rows:</p><table>"
+                   "<tr><th class='l'>method</th><th class='l'>file</th><th>row</th><th class='l'>kind</th>"
+                   "<th class='l'>reason</th></tr>")
+        for d in defects[:50]:
+            out.append(f"<tr><td class='l'>{escape(d['method'])}</td><td class='l'>{escape(d['file'])}</td>"
+                       f"<td>{escape(d['row'])}</td><td class='l'>{escape(d['kind'])}</td>"
+                       f"<td class='l'>{escape(d['message'])}</td></tr>")
+        out.append("</table>")
+    return "\n".join(out)
+
+
+def _figures(folder, doc):
+    out, missing = [], []
+    for rel in doc.get("figures", []):
+        if not str(rel).endswith(".png"):
+            continue
+        path = folder / rel
+        if not path.is_file():
+            missing.append(rel)
+            continue
+        data = base64.b64encode(path.read_bytes()).decode("ascii")
+        stem = Path(rel).stem
+        key = next((k for k in CAPTIONS if stem.startswith(k)), None)
+        caption = escape(stem) + (": " + escape(CAPTIONS[key]) if key else "")
+        out.append(f"<figure><img alt='{escape(stem, quote=True)}' src='data:image/png;base64,{data}'>"
+                   f"<figcaption>{caption}</figcaption></figure>")
+    if missing:
+        out.append("<p class='warn'>Figures listed but not found: " + escape(", ".join(map(str, missing))) + "</p>")
+    return "\n".join(out) or "<p>No figures.</p>"
+
+
+def render_report(folder, title=None) -> str:
+    """The HTML page (a string) for an evaluation folder holding ``summary.json``."""
+    folder = Path(folder)
+    path = folder / "summary.json"
+    if not path.is_file():
+        raise InputError("no summary.json: run `taskpose evaluate` into this folder first", path=folder)
+    try:
+        doc = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not valid JSON: {exc}", path=path) from None
+    if doc.get("format") != "taskpose-evaluation":
+        raise InputError("not a taskpose evaluation summary", path=path)
+    defects = []
+    if (folder / "defects.csv").is_file():
+        with open(folder / "defects.csv", newline="") as fh:
+            defects = list(csv.DictReader(fh))
+    ds = doc.get("dataset", {})
+    title = title or "taskpose evaluation"
+    tasks_html = []
+    for name, f in doc.get("tasks", {}).items():
+        shown = {k: v for k, v in f.items() if k != "limits"}
+        tasks_html.append(f"<h3>{escape(name)}</h3>" + _kv_table(shown))
+        lim = f.get("limits")
+        if lim:
+            axes = ("tx (m)", "ty (m)", "tz (m)", "rx (rad)", "ry (rad)", "rz (rad)")
+            tasks_html.append("<table><tr><th class='l'>sampling limits</th>" + "".join(
+                f"<th>{escape(a)}</th>" for a in axes) + "</tr><tr><td class='l'>[low, high]</td>" + "".join(
+                f"<td>[{_fmt(lo, 3)}, {_fmt(hi, 3)}]</td>" for lo, hi in lim) + "</tr></table>")
+    per_setting = ds.get("instances_per_task_setting", [])
+    setting_rows = "".join(f"<tr><td class='l'>{escape(str(r['task']))}</td><td class='l'>{escape(str(r['setting']))}"
+                           f"</td><td>{_fmt(r['instances'])}</td></tr>" for r in per_setting)
+    notes = doc.get("log", []) + [f"task model {k}: {v}" for k, v in doc.get("model_errors", {}).items()]
+    notes_html = ("<h2>Notes</h2><ul>" + "".join(f"<li class='warn'>{escape(str(n))}</li>" for n in notes)
+                  + "</ul>") if notes else ""
+    body = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<link rel="icon" href="data:,">
+<title>{escape(title)}</title><style>{_CSS}</style></head>
+<body>
+<h1>{escape(title)}</h1>
+<p>Pose estimates scored by the probability that the robot's task succeeds, P(X=1 | θ̂) (Hietanen et al.,
+"Object Pose Estimation in Robotics Revisited", Sec. 4), beside ADC. Created {escape(str(doc.get('created', '')))}.</p>
+<h2>Table: comparison of pose estimation methods</h2>
+<p>single: one object in the scene; multi: several objects (clutter); occ: several objects and occlusion;
+all: every test instance. A missing or failed estimate counts as p = 0; ADC averages go over the estimated
+instances.</p>
+<div id="paper-table">{_paper_table(doc)}</div>
+<h2>Aggregates with bootstrap 95% intervals</h2>
+{_aggregate_table(doc)}
+<h2>Figures</h2>
+{_figures(folder, doc)}
+<h2>Results files</h2>
+{_results_table(doc, defects)}
+<h2>Dataset</h2>
+{_kv_table({k: v for k, v in ds.items() if k not in ('instances_per_task_setting', 'diameters_m')})}
+<table><tr><th class='l'>task</th><th class='l'>setting</th><th>instances</th></tr>{setting_rows}</table>
+<p>Model diameters (m): {escape(json.dumps(ds.get('diameters_m', {})))}</p>
+<h2>Tasks</h2>
+{''.join(tasks_html)}
+<h2>Parameters</h2>
+{_kv_table(doc.get('parameters', {}))}
+<h2>Versions</h2>
+{_kv_table(doc.get('versions', {}))}
+{notes_html}
+</body></html>
+"""
+    return body
+
+
+def write_report(folder, out_html, title=None) -> Path:
+    """Write the report of ``folder`` to ``out_html`` atomically; returns its path."""
+    html = render_report(folder, title)
+    out_html = Path(out_html)
+    with atomic_write(out_html, encoding="utf-8") as fh:
+        fh.write(html)
+    return out_html
