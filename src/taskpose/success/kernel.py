@@ -1,0 +1,631 @@
+"""Compiled kernels of the success model: the wrapped product Gaussian (paper Sec. 3.1).
+
+The paper's estimator (eq. prob_grasp) is a Nadaraya-Watson ratio with the
+product kernel of eq. G6D: a Gaussian G(u) = exp(-u²/2) on each translation
+and, on each rotation component, the Gaussian summed over its 2π periodic
+copies (the wrapped normal). Normalising constants cancel in the ratio, so
+the kernels here leave them out (per axis the same constant for every pair).
+
+Every rotation axis is evaluated in one of four exact forms, chosen per
+bandwidth ``h`` by :func:`plan_axes`:
+
+``PLAIN``
+    a plain Gaussian, when no pair can see a copy: all differences lie in
+    (-span, span) with span < π, and the nearest copy weighs
+    exp(-4π(π - span)/(2h²)) < 1e-12 of the main term.
+``WRAP``
+    Δ wrapped into [-π, π), then the copies j = ±1, ±2, ... added until one
+    weighs less than 1e-12 of the main term (the rest are smaller still).
+``FOURIER``
+    for h > ``H_FOURIER`` the theta-series form of the same sum,
+    Σ_j exp(-(Δ+2πj)²/(2h²)) ∝ 1 + 2 Σ_k exp(-k²h²/2) cos(kΔ), truncated where
+    its terms fall below 1e-17: exact and fast when many copies overlap.
+``CONST``
+    for h >= ``H_CONST`` that series is 1 to double precision: the axis drops out.
+
+The LOO kernels also return the derivatives of every sum with respect to the
+log-bandwidths, computed in the same pass, for the L-BFGS bandwidth search.
+All loops run in parallel over queries (numba ``prange``); the exponential is a
+branch-free polynomial (relative error < 1e-15) so the inner loops vectorise.
+
+Large sample sets use the kernel's locality (:func:`loo_sums_local`): samples
+are binned on a grid over the two most local scaled axes and sorted along a
+third, so each query visits only the samples within a scaled (Mahalanobis)
+distance ``radius`` of it; pairs beyond the radius are dropped. The effect on
+p is at most W_drop / (W_in + W_drop) per query, reported by the caller.
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
+
+__all__ = ["PLAIN", "WRAP", "FOURIER", "CONST", "H_FOURIER", "H_CONST", "COPY_TOL",
+           "plan_axes", "loo_sums", "predict_sums", "loo_sums_local", "predict_sums_local",
+           "wrapped_gaussian"]
+
+PLAIN, WRAP, FOURIER, CONST = 0, 1, 2, 3
+COPY_TOL = 1e-12          # a periodic copy is dropped only below this fraction of the main term
+LN_COPY = math.log(1.0 / COPY_TOL)
+H_FOURIER = 2.0           # rad; above it the theta series needs fewer terms than the direct sum
+H_CONST = 8.7             # rad; 2·exp(-h²/2) < 1e-16: the wrapped kernel is flat
+_KMAX = 8                 # Fourier terms needed at h = H_FOURIER: exp(-k²h²/2) < 1e-17 for k >= 5
+_TWO_PI = 2.0 * math.pi
+_FM = {"reassoc", "contract", "nsz", "arcp"}   # no finite-math assumptions: underflow to 0 is data
+_NB = dict(fastmath=_FM, cache=True)
+
+
+@intrinsic
+def _bits_to_f64(typingctx, x):
+    sig = types.float64(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return sig, codegen
+
+
+@nb.njit(inline="always", **_NB)
+def _exp_neg(x):
+    """exp(x) for x <= 0, as a polynomial that LLVM vectorises (libm's exp does not).
+
+    Cody-Waite reduction x = n·ln2 + r, |r| <= ln2/2, degree-12 Taylor series
+    (relative error < 1e-15), then 2^n built from its exponent bits. Values
+    below exp(-708) return 0 (they would be subnormal).
+    """
+    t = x * 1.4426950408889634
+    n = np.floor(t + 0.5)
+    r = (x - n * 0.6931471803691238) - n * 1.9082149292705877e-10
+    p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6 + r * (1.0 / 24 + r * (1.0 / 120 + r * (
+        1.0 / 720 + r * (1.0 / 5040 + r * (1.0 / 40320 + r * (1.0 / 362880 + r * (
+            1.0 / 3628800 + r * (1.0 / 39916800 + r * (1.0 / 479001600))))))))))))
+    ni = np.int64(max(n, -1022.0))
+    s = _bits_to_f64((ni + 1023) << 52)
+    return p * s if x > -708.0 else 0.0
+
+
+def plan_axes(h, span):
+    """Choose the exact evaluation form of each axis (module docstring).
+
+    Parameters
+    ----------
+    h : (6,) float, bandwidths (m, rad)
+    span : (6,) float, the largest |θ_i - θ_j| that can occur on each axis
+        (max - min over all samples and queries involved)
+
+    Returns
+    -------
+    modes : (6,) int64, one of PLAIN, WRAP, FOURIER, CONST per axis
+    """
+    h = np.asarray(h, dtype=np.float64)
+    modes = np.zeros(6, dtype=np.int64)
+    for k in range(3, 6):
+        if h[k] >= H_CONST:
+            modes[k] = CONST
+        elif h[k] > H_FOURIER:
+            modes[k] = FOURIER
+        elif span[k] < np.pi and 4 * np.pi * (np.pi - span[k]) / (2 * h[k] ** 2) >= LN_COPY:
+            modes[k] = PLAIN
+        else:
+            modes[k] = WRAP
+    return modes
+
+
+def _fourier_coefs(h, modes):
+    """exp(-k²h²/2), k = 1.._KMAX, per FOURIER axis (zeros elsewhere)."""
+    c = np.zeros((6, _KMAX))
+    k = np.arange(1, _KMAX + 1)
+    for a in range(6):
+        if modes[a] == FOURIER:
+            c[a] = np.exp(-0.5 * (k * h[a]) ** 2)
+    return c
+
+
+def wrapped_gaussian(d, h):
+    """Σ_j exp(-(d + 2πj)²/(2h²)) by the same exact rules as the kernels (NumPy, for checks).
+
+    Parameters
+    ----------
+    d : array-like, rad; h : float, rad
+
+    Returns
+    -------
+    ndarray like ``d``; for h > H_FOURIER scaled by √(2π)/h (the theta series).
+    """
+    d = np.asarray(d, dtype=np.float64)
+    out = np.empty(d.shape)
+    flat, res = d.ravel(), out.ravel()
+    for n in range(flat.size):
+        res[n] = _rot_factor_py(flat[n], h)
+    return out
+
+
+def _rot_factor_py(d, h):
+    mode = WRAP if h <= H_FOURIER else (FOURIER if h < H_CONST else CONST)
+    coef = _fourier_coefs(np.full(6, h), np.full(6, mode))[3]
+    a, f, _ = _rot_factor(d, h, mode, coef)
+    return math.exp(-0.5 * a) * f
+
+
+# ----------------------------------------------------------------------------- per-pair pieces
+
+@nb.njit(inline="always", **_NB)
+def _rot_factor(d, h, mode, coef):
+    """One rotation axis of eq. G6D for difference ``d`` (rad).
+
+    Returns (a, f, g): the main-term exponent a = (d/h)² (0 when the form has
+    none), the multiplicative factor f, and g = ∂ log(kernel)/∂ log h.
+    """
+    if mode == WRAP:
+        d = d - _TWO_PI * np.floor((d + np.pi) / _TWO_PI)
+        inv2h2 = 0.5 / (h * h)
+        a = d * d / (h * h)
+        s = 1.0
+        gs = a
+        ad = abs(d)
+        for j in range(1, 64):
+            dn = ad - _TWO_PI * j          # the copy on the near side of the seam
+            dp = ad + _TWO_PI * j
+            e1 = math.exp(-(dn * dn - d * d) * inv2h2)
+            e2 = math.exp(-(dp * dp - d * d) * inv2h2)
+            s += e1 + e2
+            gs += (e1 * dn * dn + e2 * dp * dp) / (h * h)
+            if e1 < COPY_TOL * 1e-2:
+                break
+        return a, s, gs / s
+    if mode == FOURIER:
+        c1 = math.cos(d)
+        ckm, ck = 1.0, c1
+        f = 1.0
+        df = 0.0
+        h2 = h * h
+        for k in range(1, coef.shape[0] + 1):
+            e = coef[k - 1]
+            f += 2.0 * e * ck
+            df += -2.0 * k * k * h2 * e * ck
+            ckm, ck = ck, 2.0 * c1 * ck - ckm
+        return 0.0, f, df / f
+    return 0.0, 1.0, 0.0    # CONST
+
+
+# ----------------------------------------------------------------------------- exact O(N·M) kernels
+
+@nb.njit(inline="always", **_NB)
+def _acc7(Z, lo, hi, z0, z1, z2, z3, z4, z5):
+    s = 0.0
+    g0 = 0.0
+    g1 = 0.0
+    g2 = 0.0
+    g3 = 0.0
+    g4 = 0.0
+    g5 = 0.0
+    for j in range(lo, hi):
+        u0 = Z[0, j] - z0
+        u1 = Z[1, j] - z1
+        u2 = Z[2, j] - z2
+        u3 = Z[3, j] - z3
+        u4 = Z[4, j] - z4
+        u5 = Z[5, j] - z5
+        a0 = u0 * u0
+        a1 = u1 * u1
+        a2 = u2 * u2
+        a3 = u3 * u3
+        a4 = u4 * u4
+        a5 = u5 * u5
+        w = _exp_neg(-0.5 * (a0 + a1 + a2 + a3 + a4 + a5))
+        s += w
+        g0 += w * a0
+        g1 += w * a1
+        g2 += w * a2
+        g3 += w * a3
+        g4 += w * a4
+        g5 += w * a5
+    return s, g0, g1, g2, g3, g4, g5
+
+
+@nb.njit(parallel=True, **_NB)
+def _loo_plain(Z, npos, rows, out):
+    """LOO sums at samples ``rows``, every axis PLAIN or CONST. Z (6, N) = θ/h, positives first."""
+    n = Z.shape[1]
+    for r in nb.prange(rows.shape[0]):
+        i = rows[r]
+        z0, z1, z2, z3, z4, z5 = Z[0, i], Z[1, i], Z[2, i], Z[3, i], Z[4, i], Z[5, i]
+        # the sample itself is skipped by splitting the loop, not subtracted (no cancellation)
+        if i < npos:
+            a = _acc7(Z, 0, i, z0, z1, z2, z3, z4, z5)
+            b = _acc7(Z, i + 1, npos, z0, z1, z2, z3, z4, z5)
+            c = _acc7(Z, npos, n, z0, z1, z2, z3, z4, z5)
+            for k in range(7):
+                out[r, k] = a[k] + b[k]
+                out[r, 7 + k] = c[k]
+        else:
+            a = _acc7(Z, 0, npos, z0, z1, z2, z3, z4, z5)
+            b = _acc7(Z, npos, i, z0, z1, z2, z3, z4, z5)
+            c = _acc7(Z, i + 1, n, z0, z1, z2, z3, z4, z5)
+            for k in range(7):
+                out[r, k] = a[k]
+                out[r, 7 + k] = b[k] + c[k]
+
+
+@nb.njit(inline="always", **_NB)
+def _acc2(Z, lo, hi, z0, z1, z2, z3, z4, z5):
+    s = 0.0
+    s2 = 0.0
+    for j in range(lo, hi):
+        u0 = Z[0, j] - z0
+        u1 = Z[1, j] - z1
+        u2 = Z[2, j] - z2
+        u3 = Z[3, j] - z3
+        u4 = Z[4, j] - z4
+        u5 = Z[5, j] - z5
+        w = _exp_neg(-0.5 * (u0 * u0 + u1 * u1 + u2 * u2 + u3 * u3 + u4 * u4 + u5 * u5))
+        s += w
+        s2 += w * w
+    return s, s2
+
+
+@nb.njit(parallel=True, **_NB)
+def _predict_plain(Zq, Z, npos, out):
+    """Prediction sums (Σ_pos w, Σ_neg w, Σ w²) at queries Zq (6, M), all axes PLAIN/CONST."""
+    n = Z.shape[1]
+    for i in nb.prange(Zq.shape[1]):
+        z0, z1, z2, z3, z4, z5 = Zq[0, i], Zq[1, i], Zq[2, i], Zq[3, i], Zq[4, i], Zq[5, i]
+        sp, sp2 = _acc2(Z, 0, npos, z0, z1, z2, z3, z4, z5)
+        sn, sn2 = _acc2(Z, npos, n, z0, z1, z2, z3, z4, z5)
+        out[i, 0] = sp
+        out[i, 1] = sn
+        out[i, 2] = sp2 + sn2
+
+
+@nb.njit(inline="always", **_NB)
+def _pair_general(X, j, x, h, modes, coef, g):
+    """Weight of sample j for query x (raw θ), any modes; fills g (6,) with ∂log w/∂log h."""
+    q = 0.0
+    f = 1.0
+    for k in range(6):
+        d = X[k, j] - x[k]
+        if modes[k] == PLAIN:
+            a = (d / h[k]) ** 2
+            q += a
+            g[k] = a
+        elif modes[k] == CONST:
+            g[k] = 0.0
+        else:
+            a, fk, gk = _rot_factor(d, h[k], modes[k], coef[k])
+            q += a
+            f *= fk
+            g[k] = gk
+    return math.exp(-0.5 * q) * f
+
+
+@nb.njit(parallel=True, **_NB)
+def _loo_general(X, npos, rows, h, modes, coef, out):
+    """LOO sums at samples ``rows`` for any axis modes. X (6, N) raw θ, positives first."""
+    n = X.shape[1]
+    for r in nb.prange(rows.shape[0]):
+        i = rows[r]
+        x = X[:, i].copy()
+        g = np.zeros(6)
+        acc = np.zeros(14)
+        for j in range(n):
+            if j == i:
+                continue
+            w = _pair_general(X, j, x, h, modes, coef, g)
+            base = 0 if j < npos else 7
+            acc[base] += w
+            for k in range(6):
+                acc[base + 1 + k] += w * g[k]
+        for k in range(14):
+            out[r, k] = acc[k]
+
+
+@nb.njit(parallel=True, **_NB)
+def _predict_general(Xq, X, npos, h, modes, coef, out):
+    n = X.shape[1]
+    for i in nb.prange(Xq.shape[1]):
+        x = Xq[:, i].copy()
+        g = np.zeros(6)
+        sp = 0.0
+        sn = 0.0
+        s2 = 0.0
+        for j in range(n):
+            w = _pair_general(X, j, x, h, modes, coef, g)
+            if j < npos:
+                sp += w
+            else:
+                sn += w
+            s2 += w * w
+        out[i, 0] = sp
+        out[i, 1] = sn
+        out[i, 2] = s2
+
+
+def _span(*arrays):
+    lo = np.min([a.min(axis=0) for a in arrays], axis=0)
+    hi = np.max([a.max(axis=0) for a in arrays], axis=0)
+    return hi - lo
+
+
+def _scaled(theta, h, modes):
+    inv = np.where(modes == CONST, 0.0, 1.0 / h)
+    return np.ascontiguousarray((theta * inv).T)
+
+
+def loo_sums(theta, npos, h, rows=None):
+    """Leave-one-out kernel sums and their log-bandwidth derivatives, exact.
+
+    Parameters
+    ----------
+    theta : (N, 6) float, samples (m, rad), the ``npos`` successes first
+    npos : int
+    h : (6,) float, bandwidths (m, rad)
+    rows : None or (R,) int, the samples to leave out in turn (default all)
+
+    Returns
+    -------
+    sums : (R, 14) float; columns 0..6 over the other successes, 7..13 over the
+        other failures: [Σ w, Σ w·∂log w/∂log h_k for k = 0..5].
+    modes : (6,) int, the evaluation form used per axis
+    """
+    theta = np.ascontiguousarray(theta, dtype=np.float64)
+    h = np.asarray(h, dtype=np.float64)
+    rows = np.arange(theta.shape[0]) if rows is None else np.asarray(rows, dtype=np.int64)
+    modes = plan_axes(h, _span(theta))
+    out = np.empty((rows.shape[0], 14))
+    if np.all((modes == PLAIN) | (modes == CONST)):
+        _loo_plain(_scaled(theta, h, modes), int(npos), rows, out)
+    else:
+        _loo_general(np.ascontiguousarray(theta.T), int(npos), rows, h, modes, _fourier_coefs(h, modes), out)
+    return out, modes
+
+
+def predict_sums(query, theta, npos, h):
+    """Kernel sums at query poses, exact.
+
+    Parameters
+    ----------
+    query : (M, 6) float; theta : (N, 6) float, successes first; npos : int; h : (6,) float
+
+    Returns
+    -------
+    sums : (M, 3) float, [Σ_successes w, Σ_failures w, Σ w²]
+    """
+    query = np.ascontiguousarray(query, dtype=np.float64)
+    theta = np.ascontiguousarray(theta, dtype=np.float64)
+    h = np.asarray(h, dtype=np.float64)
+    out = np.zeros((query.shape[0], 3))
+    if query.shape[0] == 0:
+        return out
+    modes = plan_axes(h, _span(theta, query))
+    if np.all((modes == PLAIN) | (modes == CONST)):
+        _predict_plain(_scaled(query, h, modes), _scaled(theta, h, modes), int(npos), out)
+    else:
+        _predict_general(np.ascontiguousarray(query.T), np.ascontiguousarray(theta.T), int(npos), h,
+                         modes, _fourier_coefs(h, modes), out)
+    return out
+
+
+# ----------------------------------------------------------------------------- local (cut-off) kernels
+
+class _Grid:
+    """Samples binned for neighbour search in scaled coordinates.
+
+    Cells of width >= ``radius`` on the two most selective scaled axes (a, b),
+    samples sorted by cell and then along a third axis c, so the samples of a
+    query's 3 x 3 cells within ``radius`` along c are a contiguous window.
+    """
+
+    def __init__(self, theta, npos, h, radius, modes):
+        n = theta.shape[0]
+        self.modes = modes
+        self.plain = bool(np.all((modes == PLAIN) | (modes == CONST)))
+        self.inv = np.where((modes == PLAIN), 1.0 / h, 0.0)
+        z = theta * self.inv
+        spans = np.where(modes == PLAIN, z.max(axis=0) - z.min(axis=0), -1.0)
+        order = np.argsort(-spans, kind="stable")
+        a, b, c = (int(k) for k in order[:3])
+        self.axes = np.array([a, b, c], dtype=np.int64)
+        self.lo = z.min(axis=0)
+        width = float(radius)
+        ncell = lambda w, k: int(max(spans[k], 0.0) // w) + 1  # noqa: E731
+        while ncell(width, a) * ncell(width, b) > max(4 * n, 16):
+            width *= 1.5
+        self.width = width
+        self.na, self.nb = ncell(width, a), ncell(width, b)
+        ca = np.minimum(((z[:, a] - self.lo[a]) // width).astype(np.int64), self.na - 1)
+        cb = np.minimum(((z[:, b] - self.lo[b]) // width).astype(np.int64), self.nb - 1)
+        key = ca * self.nb + cb
+        perm = np.lexsort((z[:, c], key))
+        self.perm = perm.astype(np.int64)                 # grid position -> index into theta
+        self.key = key[perm]
+        self.starts = np.searchsorted(self.key, np.arange(self.na * self.nb + 1)).astype(np.int64)
+        self.Z = np.ascontiguousarray(z[perm].T)          # scaled, PLAIN axes only (others 0)
+        self.X = np.ascontiguousarray(theta[perm].T)      # raw, for the non-PLAIN axes
+        self.y = (perm < npos).astype(np.float64)
+
+
+@nb.njit(inline="always", **_NB)
+def _window(Zc, s, e, lo, hi):
+    """[first, last) of the sorted Zc[s:e] within [lo, hi]."""
+    a, b = s, e
+    while a < b:
+        m = (a + b) >> 1
+        if Zc[m] < lo:
+            a = m + 1
+        else:
+            b = m
+    first = a
+    b = e
+    while a < b:
+        m = (a + b) >> 1
+        if Zc[m] <= hi:
+            a = m + 1
+        else:
+            b = m
+    return first, a
+
+
+@nb.njit(parallel=True, **_NB)
+def _local_sums(Zq, Xq, selfidx, Z, X, y, perm, starts, axes, na, nb_, lo, width, r2,
+                plain, h, modes, coef, want_grad, out):
+    """Kernel sums over neighbours within scaled distance sqrt(r2) of each query.
+
+    out (M, 16): [pos Σw, pos Σw·g_k (6), neg Σw, neg Σw·g_k (6), Σw², pairs kept].
+    ``selfidx[i]`` is the sample index to leave out (-1: none).
+    """
+    a, b, c = axes[0], axes[1], axes[2]
+    rr = math.sqrt(r2)
+    for i in nb.prange(Zq.shape[1]):
+        z = Zq[:, i].copy()
+        x = Xq[:, i].copy()
+        g = np.zeros(6)
+        acc = np.zeros(16)
+        ca = int((z[a] - lo[a]) // width)
+        cb = int((z[b] - lo[b]) // width)
+        me = selfidx[i]
+        for ia in range(max(ca - 1, 0), min(ca + 2, na)):
+            for ib in range(max(cb - 1, 0), min(cb + 2, nb_)):
+                cell = ia * nb_ + ib
+                j0, j1 = _window(Z[c], starts[cell], starts[cell + 1], z[c] - rr, z[c] + rr)
+                if plain:
+                    sp = 0.0
+                    sn = 0.0
+                    s2 = 0.0
+                    cnt = 0.0
+                    gp0 = 0.0
+                    gp1 = 0.0
+                    gp2 = 0.0
+                    gp3 = 0.0
+                    gp4 = 0.0
+                    gp5 = 0.0
+                    gn0 = 0.0
+                    gn1 = 0.0
+                    gn2 = 0.0
+                    gn3 = 0.0
+                    gn4 = 0.0
+                    gn5 = 0.0
+                    for j in range(j0, j1):
+                        u0 = Z[0, j] - z[0]
+                        u1 = Z[1, j] - z[1]
+                        u2 = Z[2, j] - z[2]
+                        u3 = Z[3, j] - z[3]
+                        u4 = Z[4, j] - z[4]
+                        u5 = Z[5, j] - z[5]
+                        a0 = u0 * u0
+                        a1 = u1 * u1
+                        a2 = u2 * u2
+                        a3 = u3 * u3
+                        a4 = u4 * u4
+                        a5 = u5 * u5
+                        q = a0 + a1 + a2 + a3 + a4 + a5
+                        keep = (q <= r2) and (perm[j] != me)
+                        w = _exp_neg(-0.5 * q) if keep else 0.0
+                        wp = w * y[j]
+                        wn = w - wp
+                        sp += wp
+                        sn += wn
+                        s2 += w * w
+                        cnt += 1.0 if keep else 0.0
+                        gp0 += wp * a0
+                        gp1 += wp * a1
+                        gp2 += wp * a2
+                        gp3 += wp * a3
+                        gp4 += wp * a4
+                        gp5 += wp * a5
+                        gn0 += wn * a0
+                        gn1 += wn * a1
+                        gn2 += wn * a2
+                        gn3 += wn * a3
+                        gn4 += wn * a4
+                        gn5 += wn * a5
+                    acc[0] += sp
+                    acc[1] += gp0
+                    acc[2] += gp1
+                    acc[3] += gp2
+                    acc[4] += gp3
+                    acc[5] += gp4
+                    acc[6] += gp5
+                    acc[7] += sn
+                    acc[8] += gn0
+                    acc[9] += gn1
+                    acc[10] += gn2
+                    acc[11] += gn3
+                    acc[12] += gn4
+                    acc[13] += gn5
+                    acc[14] += s2
+                    acc[15] += cnt
+                else:
+                    for j in range(j0, j1):
+                        if perm[j] == me:
+                            continue
+                        q = 0.0
+                        for k in range(6):
+                            if modes[k] == PLAIN:
+                                u = Z[k, j] - z[k]
+                                q += u * u
+                        if q > r2:
+                            continue
+                        w = _pair_general(X, j, x, h, modes, coef, g)
+                        base = 0 if y[j] > 0 else 7
+                        acc[base] += w
+                        for k in range(6):
+                            acc[base + 1 + k] += w * g[k]
+                        acc[14] += w * w
+                        acc[15] += 1.0
+        for k in range(16):
+            out[i, k] = acc[k]
+
+
+def _local(query, theta, npos, h, radius, selfidx, span):
+    h = np.asarray(h, dtype=np.float64)
+    modes = plan_axes(h, span)
+    if not np.any(modes == PLAIN):
+        raise ValueError("no axis is local at these bandwidths; use the exact kernel")
+    grid = _Grid(theta, npos, h, radius, modes)
+    zq = np.ascontiguousarray((query * grid.inv).T)
+    out = np.empty((query.shape[0], 16))
+    _local_sums(zq, np.ascontiguousarray(query.T), selfidx, grid.Z, grid.X, grid.y, grid.perm, grid.starts,
+                grid.axes, grid.na, grid.nb, grid.lo, grid.width, float(radius) ** 2, grid.plain, h, modes,
+                _fourier_coefs(h, modes), True, out)
+    return out
+
+
+def loo_sums_local(theta, npos, h, radius, rows=None):
+    """As :func:`loo_sums`, dropping pairs beyond scaled distance ``radius``.
+
+    Returns
+    -------
+    sums : (R, 14) float (see :func:`loo_sums`); pairs with
+        Σ_k (Δ_k/h_k)² > radius² over the PLAIN axes are left out.
+    """
+    theta = np.ascontiguousarray(theta, dtype=np.float64)
+    rows = np.arange(theta.shape[0]) if rows is None else np.asarray(rows, dtype=np.int64)
+    span = _span(theta)
+    if not np.any(plan_axes(h, span) == PLAIN):
+        return loo_sums(theta, npos, h, rows)[0]
+    out = _local(theta[rows], theta, npos, h, radius, rows.astype(np.int64), span)
+    return out[:, :14]
+
+
+def predict_sums_local(query, theta, npos, h, radius, return_counts=False):
+    """As :func:`predict_sums`, dropping pairs beyond scaled distance ``radius``.
+
+    Returns
+    -------
+    sums : (M, 3) float, or (M, 4) with the number of pairs kept when ``return_counts``
+    """
+    query = np.ascontiguousarray(query, dtype=np.float64)
+    theta = np.ascontiguousarray(theta, dtype=np.float64)
+    if query.shape[0] == 0:
+        return np.zeros((0, 4 if return_counts else 3))
+    span = _span(theta, query)
+    if not np.any(plan_axes(h, span) == PLAIN):
+        s = predict_sums(query, theta, npos, h)
+        return np.column_stack([s, np.full(len(s), theta.shape[0])]) if return_counts else s
+    out = _local(query, theta, npos, h, radius, np.full(query.shape[0], -1, dtype=np.int64), span)
+    cols = [0, 7, 14, 15] if return_counts else [0, 7, 14]
+    return out[:, cols]

@@ -1,0 +1,483 @@
+"""The success model P(X=1|θ): Nadaraya-Watson with the wrapped product Gaussian (paper Sec. 3.1).
+
+p̂_h(θ) = Σ y_i K_h(θ_i − θ) / Σ K_h(θ_i − θ)           (paper eq. prob_grasp)
+
+with K_h the product Gaussian of eq. G6D (rotations summed over their 2π
+copies; see :mod:`taskpose.success.kernel`). The bandwidth h maximises the
+total leave-one-out log-likelihood of the samples jointly over its six
+components (paper, LOO cross-validation), by L-BFGS-B on log h with the
+analytic gradient, from Scott's rule. Beyond the sampling limits the task
+always fails (paper Sec. 3.2), so p = 0 there.
+"""
+from __future__ import annotations
+
+import json
+import time
+import warnings
+import zipfile
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..errors import InputError
+from ..files import atomic_write
+from ..tasks import AXES
+from . import kernel
+
+__all__ = ["SuccessModel", "FORMAT", "FORMAT_VERSION", "P_CLIP"]
+
+FORMAT = "taskpose.success_model"
+FORMAT_VERSION = 1
+P_CLIP = 1e-12          # p is clipped to [P_CLIP, 1 - P_CLIP] inside the log-likelihood
+LOCAL_AUTO_N = 20_000   # neighbors="auto" uses the kernel's locality above this many samples
+
+
+def check_theta(theta, name="theta", source=None) -> np.ndarray:
+    """(N, 6) finite float64 poses, or an InputError naming the first bad row and field."""
+    try:
+        arr = np.asarray(theta, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name}: not numeric ({exc})", path=source) from None
+    if arr.ndim == 1 and arr.shape[0] == 6:
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[1] != 6:
+        raise InputError(f"{name}: expected shape (N, 6) (tx, ty, tz, rx, ry, rz), got {arr.shape}",
+                         path=source)
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise InputError(f"{name}: not finite ({arr[row, col]})", path=source, row=int(row), field=AXES[col])
+    return arr
+
+
+def check_labels(y, n, source=None) -> np.ndarray:
+    """(N,) labels in {0, 1} as int8."""
+    try:
+        arr = np.asarray(y, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"y: not numeric ({exc})", path=source, field="y") from None
+    if arr.ndim != 1 or arr.shape[0] != n:
+        raise InputError(f"y: expected shape ({n},), got {arr.shape}", path=source, field="y")
+    bad = ~((arr == 0) | (arr == 1))
+    if bad.any():
+        row = int(np.argmax(bad))
+        raise InputError(f"label must be 0 or 1, got {arr[row]}", path=source, row=row, field="y")
+    return arr.astype(np.int8)
+
+
+def check_bandwidth(h, source=None) -> np.ndarray:
+    """A positive finite bandwidth per axis, (6,) float (a scalar is broadcast)."""
+    arr = np.asarray(h, dtype=np.float64)
+    if arr.ndim == 0:
+        arr = np.full(6, float(arr))
+    if arr.shape != (6,):
+        raise InputError(f"bandwidth: expected 6 values (m, m, m, rad, rad, rad), got shape {arr.shape}",
+                         path=source, field="bandwidth")
+    for k, axis in enumerate(AXES):
+        if not (np.isfinite(arr[k]) and arr[k] > 0):
+            raise InputError(f"bandwidth must be positive and finite, got {arr[k]}", path=source,
+                             field=f"bandwidth.{axis}")
+    return arr
+
+
+def _check_limits_any(limits, source="limits") -> np.ndarray:
+    lim = np.asarray(limits, dtype=np.float64)
+    if lim.shape != (6, 2):
+        raise InputError(f"expected a (6, 2) array of [low, high] per axis, got shape {lim.shape}",
+                         path=source, field="limits")
+    for k, axis in enumerate(AXES):
+        lo, hi = lim[k]
+        if not (np.isfinite(lo) and np.isfinite(hi)) or hi < lo:
+            raise InputError(f"need finite low <= high, got {lim[k].tolist()}", path=source,
+                             field=f"limits.{axis}")
+        if k >= 3 and max(abs(lo), abs(hi)) > np.pi + 1e-12:
+            raise InputError(f"rotation limit beyond pi rad ({lim[k].tolist()}); are these degrees?",
+                             path=source, field=f"limits.{axis}")
+    return lim
+
+
+class SuccessModel:
+    """P(X=1|θ) from grasp samples (θ_i, y_i): the paper's Nadaraya-Watson estimator.
+
+    Parameters
+    ----------
+    bandwidth : None, float or (6,) float, optional
+        Kernel scales h (m, m, m, rad, rad, rad). None searches them by LOO
+        log-likelihood; a value skips the search.
+    limits : None or (6, 2) float, optional
+        Sampling limits (m, rad) of the task; p = 0 outside. None takes the
+        samples' bounding box, with a warning (``limits_from_data_``).
+    neighbors : {"auto", "exact", "local"}
+        "exact" sums over all pairs; "local" drops pairs beyond scaled
+        distance ``radius`` (neighbour grid); "auto" is local above 20,000 samples.
+    radius : float
+        Cut-off in scaled (Mahalanobis) distance sqrt(Σ (Δ_k/h_k)²) for "local".
+    max_iter : int
+        L-BFGS-B iterations of the bandwidth search.
+    loo_subsample : None or int
+        Evaluate the LOO objective over this many randomly chosen samples (all
+        N samples still enter every sum); None uses all. For very large N only.
+    random_state : None, int or Generator
+        For ``loo_subsample`` and the cut-off check.
+
+    Attributes
+    ----------
+    bandwidth_ : (6,) float
+    limits_ : (6, 2) float
+    limits_from_data_ : bool
+    theta_ : (N, 6) float, y_ : (N,) int8, the samples
+    fit_info_ : dict, objective (total LOO log-likelihood), n_iter, n_eval, time_s, ...
+    metadata_ : dict, provenance written into the model file
+    last_underflow_ : int, queries of the last predict_proba where every weight underflowed (p = 0)
+    cutoff_effect_ : dict or None, measured effect of the local cut-off on p
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> theta = rng.uniform(-0.01, 0.01, (500, 6))
+    >>> y = (np.abs(theta[:, 0]) < 0.005).astype(int)
+    >>> model = SuccessModel(bandwidth=0.002, limits=np.tile([-0.01, 0.01], (6, 1))).fit(theta, y)
+    >>> float(model.predict_proba(np.zeros((1, 6)))[0]) > 0.9
+    True
+    """
+
+    def __init__(self, bandwidth=None, limits=None, *, neighbors="auto", radius=5.0, max_iter=100,
+                 loo_subsample=None, random_state=None):
+        self.bandwidth = bandwidth
+        self.limits = limits
+        self.neighbors = neighbors
+        self.radius = radius
+        self.max_iter = max_iter
+        self.loo_subsample = loo_subsample
+        self.random_state = random_state
+
+    # ------------------------------------------------------------------ fitting
+    def fit(self, theta, y, *, provenance=None, callback=None):
+        """Fit to samples.
+
+        Parameters
+        ----------
+        theta : (N, 6) float, grasp displacements (m, rad)
+        y : (N,) int in {0, 1}, task outcome
+        provenance : dict, optional
+            Stored in ``metadata_`` and the model file (sample file hash, task
+            name and hash, setup/simulator version, seed, ...).
+        callback : callable(iteration, bandwidth, loo_log_likelihood), optional
+            Called after each iteration of the bandwidth search (progress output).
+
+        Returns
+        -------
+        self
+        """
+        theta = check_theta(theta)
+        y = check_labels(y, theta.shape[0])
+        n = theta.shape[0]
+        if n < 2:
+            raise InputError(f"need at least 2 samples, got {n}")
+        npos = int(y.sum())
+        if npos == 0 or npos == n:
+            raise InputError(f"all {n} samples have y={int(y[0])}: both outcomes are needed to fit "
+                             "a success probability", field="y")
+        if self.neighbors not in ("auto", "exact", "local"):
+            raise InputError(f"neighbors must be 'auto', 'exact' or 'local', got {self.neighbors!r}")
+        if not (np.isfinite(self.radius) and self.radius > 0):
+            raise InputError(f"radius must be positive, got {self.radius}", field="radius")
+        if self.limits is None:
+            lim = np.stack([theta.min(axis=0), theta.max(axis=0)], axis=1)
+            warnings.warn("no sampling limits given: using the samples' bounding box; p is 0 outside it",
+                          UserWarning, stacklevel=2)
+            self.limits_from_data_ = True
+        else:
+            lim = _check_limits_any(self.limits)
+            self.limits_from_data_ = False
+        self.limits_ = lim
+        self.theta_, self.y_ = theta, y
+        self._prepare()
+        self._rng = np.random.default_rng(self.random_state)
+        self._loo_rows = None
+        if self.loo_subsample is not None and self.loo_subsample < n:
+            self._loo_rows = np.sort(self._rng.choice(n, int(self.loo_subsample), replace=False))
+        t0 = time.perf_counter()
+        if self.bandwidth is not None:
+            self.bandwidth_ = check_bandwidth(self.bandwidth)
+            obj = self.loo_log_likelihood(self.bandwidth_)
+            info = dict(searched=False, n_iter=0, n_eval=1, converged=True, message="bandwidth given")
+        else:
+            self.bandwidth_, obj, info = self._search(callback)
+        info.update(objective=float(obj), time_s=time.perf_counter() - t0, n_samples=n,
+                    n_success=npos, method=self._method(), loo_rows=None if self._loo_rows is None
+                    else int(self._loo_rows.size))
+        self.fit_info_ = info
+        self.cutoff_effect_ = self._cutoff_effect() if self._method() == "local" else None
+        self.metadata_ = self._metadata(provenance)
+        return self
+
+    def _prepare(self):
+        order = np.argsort(1 - self.y_, kind="stable")   # successes first: the kernels' layout
+        self._order = order
+        self._theta_s = np.ascontiguousarray(self.theta_[order])
+        self._npos = int(self.y_.sum())
+        span = self.theta_.max(axis=0) - self.theta_.min(axis=0)
+        self._degenerate = span <= 0          # an axis with one value carries no information
+        self._range = np.where(self._degenerate, 1.0, np.maximum(span, self.limits_[:, 1] - self.limits_[:, 0]))
+
+    def _method(self):
+        if self.neighbors == "auto":
+            return "local" if self.theta_.shape[0] > LOCAL_AUTO_N else "exact"
+        return self.neighbors
+
+    def _rows(self):
+        """Sorted-order indices of the samples whose LOO terms enter the objective."""
+        n = self._theta_s.shape[0]
+        if self._loo_rows is None:
+            return np.arange(n)
+        inv = np.empty_like(self._order)
+        inv[self._order] = np.arange(n)
+        return np.sort(inv[self._loo_rows])
+
+    def _sums(self, h, rows):
+        if self._method() == "local":
+            return kernel.loo_sums_local(self._theta_s, self._npos, h, self.radius, rows=rows)
+        return kernel.loo_sums(self._theta_s, self._npos, h, rows=rows)[0]
+
+    def _loo_terms(self, h):
+        """Total LOO log-likelihood, its gradient in log h, LOO p and underflow count (over ``_rows``)."""
+        rows = self._rows()
+        sums = self._sums(h, rows)
+        ys = rows < self._npos
+        a, b = sums[:, 0], sums[:, 0] + sums[:, 7]
+        under = b <= 0
+        bs = np.where(under, 1.0, b)
+        p = np.where(under, 0.0, a / bs)
+        pc = np.clip(p, P_CLIP, 1 - P_CLIP)
+        ll = np.where(ys, np.log(pc), np.log1p(-pc))
+        active = (p > P_CLIP) & (p < 1 - P_CLIP)          # the clip is flat: no gradient there
+        pa = np.where(active, p, 0.5)
+        dl = np.where(active, np.where(ys, 1.0 / pa, -1.0 / (1.0 - pa)), 0.0)
+        ga = sums[:, 1:7]
+        gb = ga + sums[:, 8:14]
+        dp = (ga - p[:, None] * gb) / bs[:, None]
+        grad = (dl[:, None] * dp).sum(axis=0)
+        scale = self._theta_s.shape[0] / rows.size        # a subsample estimates the total
+        return float(ll.sum()) * scale, grad * scale, p, int(under.sum()), rows
+
+    def _scott(self):
+        n = self.theta_.shape[0]
+        d = max(1, int((~self._degenerate).sum()))
+        sigma = self.theta_.std(axis=0, ddof=1)
+        h = sigma * n ** (-1.0 / (d + 4))
+        return np.where(self._degenerate | (h <= 0), 1.0, h)
+
+    def _search(self, callback):
+        from scipy.optimize import minimize
+
+        n = self.theta_.shape[0]
+        h0 = self._scott()
+        free = ~self._degenerate
+        lo = np.log(self._range * 1e-4)
+        hi = np.log(self._range * 100.0)
+        # A rotation kernel ten times wider than the data is flat across it; stopping where the
+        # Gaussian needs no periodic copy keeps the search on the fast PLAIN kernels.
+        span = np.maximum(self.theta_.max(axis=0) - self.theta_.min(axis=0), self.limits_[:, 1] - self.limits_[:, 0])
+        h_plain = np.sqrt(np.maximum(4 * np.pi * (np.pi - span) / (2 * kernel.LN_COPY), 0.0)) * 0.99
+        rot_cap = np.log(np.maximum(h_plain[3:], 1e-300))
+        hi[3:] = np.where(h_plain[3:] >= 10 * self._range[3:], np.minimum(hi[3:], rot_cap), hi[3:])
+        eta0 = np.clip(np.log(h0), lo, hi)
+        state = {"n_eval": 0, "it": 0, "best": None}
+
+        def full(x):
+            eta = eta0.copy()
+            eta[free] = x
+            return eta
+
+        def fun(x):
+            h = np.exp(full(x))
+            ll, grad, *_ = self._loo_terms(h)
+            state["n_eval"] += 1
+            state["last"] = (h, ll)
+            return -ll / n, -grad[free] / n
+
+        def cb(xk):
+            state["it"] += 1
+            if callback is not None:
+                h = np.exp(full(xk))
+                callback(state["it"], h, state["last"][1])
+
+        res = minimize(fun, eta0[free], jac=True, method="L-BFGS-B",
+                       bounds=list(zip(lo[free], hi[free])), callback=cb,
+                       options=dict(maxiter=int(self.max_iter), ftol=1e-10, gtol=1e-6))
+        h = np.exp(full(res.x))
+        info = dict(searched=True, n_iter=int(res.nit), n_eval=state["n_eval"], converged=bool(res.success),
+                    message=str(res.message), start_bandwidth=h0.tolist(),
+                    at_upper_bound=[bool(free[k] and full(res.x)[k] >= hi[k] - 1e-9) for k in range(6)])
+        return h, -float(res.fun) * n, info
+
+    # ------------------------------------------------------------------ using it
+    def _check_fitted(self):
+        if not hasattr(self, "bandwidth_"):
+            raise RuntimeError("this SuccessModel is not fitted yet: call fit(theta, y) or SuccessModel.load(path)")
+
+    def loo_log_likelihood(self, bandwidth=None) -> float:
+        """Total leave-one-out log-likelihood Σ log p̂_LOO(y_i | θ_i) (paper Sec. 3.1).
+
+        p is clipped to [1e-12, 1 - 1e-12] inside the log.
+
+        Parameters
+        ----------
+        bandwidth : None or (6,) float; None uses ``bandwidth_``
+        """
+        if bandwidth is None:
+            self._check_fitted()
+        h = self.bandwidth_ if bandwidth is None else check_bandwidth(bandwidth)
+        if not hasattr(self, "_theta_s"):
+            raise RuntimeError("this SuccessModel is not fitted yet: call fit(theta, y) first")
+        return self._loo_terms(h)[0]
+
+    def loo_proba(self, bandwidth=None) -> np.ndarray:
+        """p̂_LOO(θ_i, i) for every sample, (N,) in the order of ``theta_`` (exact sums)."""
+        self._check_fitted()
+        h = self.bandwidth_ if bandwidth is None else check_bandwidth(bandwidth)
+        sums, _ = kernel.loo_sums(self._theta_s, self._npos, h)
+        a, b = sums[:, 0], sums[:, 0] + sums[:, 7]
+        p_sorted = np.where(b > 0, a / np.where(b > 0, b, 1.0), 0.0)
+        p = np.empty_like(p_sorted)
+        p[self._order] = p_sorted
+        return p
+
+    def inside_limits(self, theta) -> np.ndarray:
+        """(M,) bool: θ within the sampling limits (inclusive)."""
+        self._check_fitted()
+        theta = check_theta(theta)
+        return np.all((theta >= self.limits_[:, 0]) & (theta <= self.limits_[:, 1]), axis=1)
+
+    def kernel_sums(self, theta) -> np.ndarray:
+        """(M, 3) [Σ_success w, Σ_failure w, Σ w²] at θ (no limits applied)."""
+        self._check_fitted()
+        theta = check_theta(theta)
+        if self._method() == "local":
+            return kernel.predict_sums_local(theta, self._theta_s, self._npos, self.bandwidth_, self.radius)
+        return kernel.predict_sums(theta, self._theta_s, self._npos, self.bandwidth_)
+
+    def predict_proba(self, theta) -> np.ndarray:
+        """p̂_h(θ), paper eq. prob_grasp; 0 outside the limits and where every weight underflows.
+
+        Parameters
+        ----------
+        theta : (M, 6) float, m and rad
+
+        Returns
+        -------
+        p : (M,) float in [0, 1]. ``last_underflow_`` counts the queries inside
+            the limits where every kernel weight underflowed.
+        """
+        self._check_fitted()
+        theta = check_theta(theta)
+        inside = self.inside_limits(theta)
+        p = np.zeros(theta.shape[0])
+        sums = self.kernel_sums(theta[inside])
+        b = sums[:, 0] + sums[:, 1]
+        ok = b > 0
+        p_in = np.zeros(b.shape)
+        p_in[ok] = sums[ok, 0] / b[ok]
+        p[inside] = np.clip(p_in, 0.0, 1.0)
+        self.last_underflow_ = int((~ok).sum())
+        self.last_outside_ = int((~inside).sum())
+        if self.last_underflow_:
+            warnings.warn(f"{self.last_underflow_} of {theta.shape[0]} queries are so far from every sample "
+                          "that all kernel weights underflow: p = 0 there", RuntimeWarning, stacklevel=2)
+        return p
+
+    # ------------------------------------------------------------------ diagnostics hooks
+    def _cutoff_effect(self, n_check=500):
+        """Largest |p_local - p_exact| over a random subset of samples (and the guaranteed bound)."""
+        n = self._theta_s.shape[0]
+        rows = np.sort(self._rng.choice(n, min(n_check, n), replace=False))
+        q = self._theta_s[rows]
+        exact = kernel.predict_sums(q, self._theta_s, self._npos, self.bandwidth_)
+        local = kernel.predict_sums_local(q, self._theta_s, self._npos, self.bandwidth_, self.radius,
+                                          return_counts=True)
+        pe = exact[:, 0] / np.maximum(exact[:, 0] + exact[:, 1], 1e-300)
+        pl = local[:, 0] / np.maximum(local[:, 0] + local[:, 1], 1e-300)
+        w_in = local[:, 0] + local[:, 1]
+        drop_bound = (n - local[:, 3]) * np.exp(-0.5 * self.radius ** 2)
+        bound = drop_bound / (w_in + drop_bound)
+        return dict(radius=float(self.radius), n_checked=int(rows.size), max_abs_dp=float(np.max(np.abs(pe - pl))),
+                    mean_abs_dp=float(np.mean(np.abs(pe - pl))), max_bound=float(bound.max()),
+                    mean_neighbours=float(local[:, 3].mean()))
+
+    # ------------------------------------------------------------------ files
+    def _metadata(self, provenance):
+        meta = {
+            "format": FORMAT, "format_version": FORMAT_VERSION, "taskpose_version": __version__,
+            "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "n_samples": int(self.theta_.shape[0]), "n_success": int(self.y_.sum()),
+            "axes": list(AXES), "units": ["m", "m", "m", "rad", "rad", "rad"],
+            "bandwidth": self.bandwidth_.tolist(), "limits_from_data": bool(self.limits_from_data_),
+            "neighbors": self.neighbors, "radius": float(self.radius),
+            "fit": {k: v for k, v in self.fit_info_.items()},
+            "cutoff_effect": self.cutoff_effect_,
+        }
+        for key in ("sample_file", "sample_sha256", "task", "task_sha256", "setup", "simulator_version", "seed"):
+            meta[key] = None
+        meta.update(provenance or {})
+        return meta
+
+    def save(self, path) -> None:
+        """Write the model as ``.npz`` (no pickles) with its JSON metadata, atomically."""
+        self._check_fitted()
+        meta = json.dumps(self.metadata_, sort_keys=True, default=str)
+        with atomic_write(path, "wb") as fh:
+            np.savez(fh, format=np.array(FORMAT), format_version=np.array(FORMAT_VERSION),
+                     theta=self.theta_, y=self.y_.astype(np.int8), bandwidth=self.bandwidth_,
+                     limits=self.limits_, metadata=np.array(meta))
+
+    @classmethod
+    def load(cls, path) -> "SuccessModel":
+        """Read a model written by :meth:`save`, checking format, version and shapes."""
+        path = Path(path)
+        if not path.is_file():
+            raise InputError("model file not found", path=path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+        except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+            raise InputError(f"not a taskpose model file (.npz): {exc}", path=path) from None
+        for key in ("format", "format_version", "theta", "y", "bandwidth", "limits", "metadata"):
+            if key not in arrays:
+                raise InputError("missing array; not a taskpose model file", path=path, field=key)
+        if str(arrays["format"]) != FORMAT:
+            raise InputError(f"format {str(arrays['format'])!r} is not {FORMAT!r}", path=path, field="format")
+        version = int(arrays["format_version"])
+        if version > FORMAT_VERSION or version < 1:
+            raise InputError(f"model format version {version}; this taskpose ({__version__}) reads "
+                             f"versions 1..{FORMAT_VERSION}", path=path, field="format_version")
+        try:
+            meta = json.loads(str(arrays["metadata"]))
+        except json.JSONDecodeError as exc:
+            raise InputError(f"metadata is not valid JSON: {exc}", path=path, field="metadata") from None
+        theta = check_theta(arrays["theta"], "theta", source=path)
+        y = check_labels(arrays["y"], theta.shape[0], source=path)
+        if meta.get("n_samples") != theta.shape[0]:
+            raise InputError(f"metadata says {meta.get('n_samples')} samples, the file holds {theta.shape[0]}",
+                             path=path, field="n_samples")
+        h = check_bandwidth(arrays["bandwidth"], source=path)
+        limits = _check_limits_any(arrays["limits"], source=path)
+        model = cls(bandwidth=h, limits=limits, neighbors=meta.get("neighbors", "auto"),
+                    radius=float(meta.get("radius", 5.0)))
+        model.theta_, model.y_, model.bandwidth_, model.limits_ = theta, y, h, limits
+        model.limits_from_data_ = bool(meta.get("limits_from_data", False))
+        model.metadata_ = meta
+        model.fit_info_ = meta.get("fit", {})
+        model.cutoff_effect_ = meta.get("cutoff_effect")
+        model._loo_rows = None
+        model._rng = np.random.default_rng(0)
+        model._prepare()
+        return model
+
+    def __repr__(self):
+        if hasattr(self, "bandwidth_"):
+            return (f"SuccessModel(N={self.theta_.shape[0]}, bandwidth="
+                    f"[{', '.join(f'{v:.4g}' for v in self.bandwidth_)}])")
+        return f"SuccessModel(bandwidth={self.bandwidth!r}, limits={'given' if self.limits is not None else None})"
