@@ -60,10 +60,11 @@ class ScriptedSetup:
     task : Task
     success : callable (6,) -> float, optional
         p(θ) of the true displacement; default ``gaussian_success(task)``.
-    script : sequence of outcome words, or callable (theta_true, rng) -> word, optional
+    script : sequence of outcome words, or callable rng -> word, optional
         Replaces ``success``. A sequence gives word k to the k-th ``reset``
         after ``teach_canonical_grasp`` (so to attempt k of an in-process run;
-        resets before teaching succeed); a callable works in any process.
+        resets before teaching succeed); a callable is called at each
+        ``reset`` with the attempt's rng and works in any process.
     marker_noise : (float, float)
         Standard deviations (m, rad) of Gaussian noise on each detected marker pose.
     render : bool
@@ -102,11 +103,10 @@ class ScriptedSetup:
         T_world_sensor = self.T_world_part @ self.T_part_marker @ se3.phi([0.004, -0.003, 0.35, np.pi, 0.0, 0.0])
         return T_world_sensor @ se3.invert(self.hand_eye)
 
-    def _next_word(self, theta_true) -> str:
-        if self.script is None:
-            return "success" if self._rng.random() < float(self.success(theta_true)) else (
-                "not_in_container" if self.task.criterion == "in_container" else "pose_off")
-        return str(self.script(theta_true, self._rng))
+    def _drawn_word(self, theta_true) -> str:
+        if self._rng.random() < float(self.success(theta_true)):
+            return "success"
+        return "not_in_container" if self.task.criterion == "in_container" else "pose_off"
 
     def true_displacement(self, T_world_grasp_cmd) -> np.ndarray:
         """θ actually executed: Φ⁻¹(inv(T_world_grasp) · T_world_grasp_cmd), (6,)."""
@@ -122,7 +122,9 @@ class ScriptedSetup:
         self.T_world_effector = self._observation_pose()
         self._word = None
         self.attempt_state = {}
-        if self.script is not None and not callable(self.script):
+        if callable(self.script):
+            self._word = str(self.script(rng))
+        elif self.script is not None:
             # Word k of a sequence belongs to the k-th reset after teaching (in-process runs).
             if self._taught:
                 self._word = str(self.script[self.resets % len(self.script)])
@@ -157,7 +159,7 @@ class ScriptedSetup:
         theta_true = self.true_displacement(T_world_grasp_cmd)
         self.attempt_state["theta_true"] = theta_true
         if self._word is None:
-            self._word = self._next_word(theta_true)
+            self._word = self._drawn_word(theta_true)
         self.T_world_effector = np.asarray(T_world_grasp_cmd, dtype=np.float64).copy()
         if self._word == "fault":
             raise SetupFault("nan_state")

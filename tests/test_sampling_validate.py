@@ -1,0 +1,110 @@
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from taskpose.cli import main
+from taskpose.sampling.runner import _SETUPS
+from taskpose.sampling.log import read_log
+from taskpose.sampling.scripted import gaussian_success
+from taskpose.sampling.validate import axis_grid, clopper_pearson, validate, write_validation
+from taskpose.tasks import load_task
+
+TASK1 = load_task("task1")
+
+
+@pytest.fixture(autouse=True)
+def _fresh_setups():
+    _SETUPS.clear()
+    yield
+    _SETUPS.clear()
+
+
+def test_clopper_pearson_known_values():
+    # 0 of 10: upper = 1 - 0.025**(1/10); 10 of 10 mirrors it
+    assert clopper_pearson(0, 10) == pytest.approx((0.0, 1 - 0.025 ** 0.1), abs=1e-12)
+    assert clopper_pearson(10, 10) == pytest.approx((0.025 ** 0.1, 1.0), abs=1e-12)
+    assert clopper_pearson(5, 10) == pytest.approx((0.18708603, 0.81291397), abs=1e-7)
+    # 1 of 1 at 95 %: lower bound is 0.025
+    assert clopper_pearson(1, 1) == pytest.approx((0.025, 1.0), abs=1e-12)
+
+
+def test_clopper_pearson_matches_statsmodels():
+    proportion = pytest.importorskip("statsmodels.stats.proportion")
+    s = np.array([0, 1, 3, 7, 15, 29, 30])
+    lo, hi = clopper_pearson(s, 30)
+    ref_lo, ref_hi = proportion.proportion_confint(s, 30, alpha=0.05, method="beta")
+    np.testing.assert_allclose(lo, np.nan_to_num(ref_lo), atol=1e-10)
+    np.testing.assert_allclose(hi, np.nan_to_num(ref_hi, nan=1.0), atol=1e-10)
+
+
+def test_axis_grid_spans_the_limits_and_holds_zero():
+    grid = axis_grid(TASK1.limits, 4)
+    for (lo, hi), values in zip(TASK1.limits, grid):
+        assert values[0] == lo and values[-1] == hi and 0.0 in values and np.all(np.diff(values) > 0)
+
+
+class ExactModel:
+    """The scripted cell's own p(θ): a model without estimation error."""
+
+    def __init__(self, task):
+        self.p = gaussian_success(task)
+
+    def predict_proba(self, theta):
+        return self.p(theta)
+
+
+def test_validate_against_the_exact_model(tmp_path):
+    model = ExactModel(TASK1)
+    result = validate(TASK1, model, trials=30, points=5, setup="scripted", seed=2)
+    n_points = sum(len(g) for g in axis_grid(TASK1.limits, 5))  # 5 per axis, and 0 where not among them
+    assert len(result.rows) == n_points == 31
+    assert all(r["trials"] == 30 for r in result.rows)
+    for axis in ("tx", "ty", "tz", "rx", "ry", "rz"):
+        assert result.summary[axis]["mae"] < 0.12
+    assert result.summary["all"]["mae"] < 0.07
+    assert result.summary["all"]["inside_share"] >= 0.85
+    paths = write_validation(result, tmp_path / "v", TASK1, model, setup_name="scripted", setup_version="1", seed=2)
+    for key in ("csv", "summary", "attempts", "png", "pdf"):
+        assert paths[key].stat().st_size > 0
+    with open(paths["csv"]) as fh:
+        rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))
+    assert len(rows) == n_points and float(rows[0]["ci_low"]) <= float(rows[0]["ci_high"])
+    assert json.loads(paths["summary"].read_text())["summary"]["all"]["points"] == n_points
+    assert read_log(paths["attempts"]).n_valid == n_points * 30
+
+
+def test_validate_against_a_wrong_model_is_caught():
+    class Always(ExactModel):
+        def predict_proba(self, theta):
+            return np.ones(len(theta))
+
+    result = validate(TASK1, Always(TASK1), trials=10, points=3, setup="scripted")
+    assert result.summary["all"]["mae"] > 0.4 and result.summary["all"]["inside_share"] < 0.6
+
+
+def test_invalid_trials_are_rerun_until_each_point_has_its_trials():
+    def flaky(rng):
+        return "marker_not_seen" if rng.random() < 0.3 else "success"
+
+    result = validate(TASK1, ExactModel(TASK1), trials=5, points=2, setup="scripted",
+                      setup_options={"script": flaky})
+    assert all(r["trials"] == 5 for r in result.rows) and sum(r["invalid"] for r in result.rows) > 0
+
+
+def test_validate_command(tmp_path, capsys):
+    success = pytest.importorskip("taskpose.success")
+    rng = np.random.default_rng(0)
+    theta = rng.uniform(TASK1.limits[:, 0], TASK1.limits[:, 1], (400, 6))
+    y = (rng.random(400) < gaussian_success(TASK1)(theta)).astype(int)
+    half = (TASK1.limits[:, 1] - TASK1.limits[:, 0]) / 2
+    model = success.SuccessModel(bandwidth=0.3 * half, limits=TASK1.limits).fit(theta, y)
+    model.save(tmp_path / "m.npz")
+    out = tmp_path / "val"
+    assert main(["validate", "--task", "task1", "--model", str(tmp_path / "m.npz"), "--trials", "4",
+                 "--points", "3", "--setup", "scripted", "--workers", "1", "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "MAE" in text and (out / "validation.png").exists() and (out / "validation.pdf").exists()
+    assert main(["validate", "--task", "task1", "--model", str(tmp_path / "none.npz"), "--setup", "scripted",
+                 "-o", str(out)]) == 2
