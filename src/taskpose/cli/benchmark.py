@@ -1,0 +1,35 @@
+"""``taskpose benchmark``: estimate with several methods, evaluate, report, in one go."""
+from __future__ import annotations
+
+import sys
+
+from ..errors import InputError
+from .evaluate import add_evaluation_args, evaluation_kwargs, print_outcome
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("benchmark", help="estimate + evaluate + report",
+                              description="Run each estimator over the dataset's targets (resumable BOP CSVs "
+                                          "in OUT/results/), evaluate them and write OUT/report.html.")
+    p.add_argument("--dataset", required=True, help="dataset folder")
+    p.add_argument("--methods", required=True, help="comma-separated estimator names, e.g. gc,hg,ppf")
+    p.add_argument("-o", "--out", required=True, help="output folder")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="local worker processes for estimation (default: every core)")
+    p.add_argument("--refine", default=None, help="pose refinement passed to the estimators (e.g. icp)")
+    p.add_argument("--crop-to-mask", action="store_true", help="estimate on the ground-truth visible mask only")
+    add_evaluation_args(p)
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..evaluation.benchmark import benchmark
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    if not methods:
+        raise InputError("--methods: give at least one estimator name")
+    doc = benchmark(args.dataset, methods, args.out, workers=args.workers, refine=args.refine,
+                    crop_to_mask=args.crop_to_mask, **evaluation_kwargs(args))
+    print_outcome(doc, args.out)
+    print(f"wrote {args.out}/report.html", file=sys.stderr)
+    return 0

@@ -1,0 +1,81 @@
+"""``taskpose evaluate``: score results files against a dataset; write scores, tables, figures."""
+from __future__ import annotations
+
+import sys
+
+from ..errors import InputError
+
+
+def add_evaluation_args(parser) -> None:
+    """Options shared by ``evaluate`` and ``benchmark``."""
+    g = parser.add_argument_group("evaluation")
+    g.add_argument("--n-boot", type=int, default=1000, help="bootstrap resamples per 95%% interval (default 1000)")
+    g.add_argument("--seed", type=int, default=0, help="seed of the bootstrap (default 0)")
+    g.add_argument("--no-figures", action="store_true", help="skip the figures")
+    g.add_argument("--no-bop-errors", action="store_true", help="skip MSSD and MSPD")
+    g.add_argument("--model-points", choices=("cloud", "vertices"), default="cloud",
+                   help="model points M of ADC: the model cloud (paper) or the mesh vertices (BOP toolkit)")
+    g.add_argument("--max-points", type=int, default=5000, help="at most this many model points (0: all)")
+    g.add_argument("--controlled", action="append", default=[], metavar="TASK=CSV",
+                   help="a controlled per-axis experiment of TASK, drawn beside its model (Fig. 1)")
+
+
+def evaluation_kwargs(args) -> dict:
+    controlled = {}
+    for item in args.controlled:
+        task, sep, path = item.partition("=")
+        if not sep or not task or not path:
+            raise InputError(f"--controlled expects TASK=CSV, got {item!r}")
+        controlled[task] = path
+    return {"n_boot": args.n_boot, "seed": args.seed, "figures": not args.no_figures,
+            "bop_errors": not args.no_bop_errors, "model_points": args.model_points,
+            "max_points": args.max_points or None, "controlled": controlled}
+
+
+def print_outcome(doc, out) -> None:
+    from ..evaluation.tables import terminal_table
+
+    heading = {k: {"part": v.get("part")} for k, v in doc.get("tasks", {}).items()}
+    print(terminal_table(doc.get("aggregates", []), heading))
+    for f in doc.get("results", []):
+        bad = {k: v for k, v in f["defects"].items() if v}
+        m = f["matching"]
+        print(f"{f['method']}: {f['estimates_read']} estimates read, {f['rows_rejected']} rows rejected"
+              + (f" {bad}" if bad else "") + f"; matched {m['matched']}, missing {m['missing']}, "
+              f"duplicates {m['duplicates']}, extras {m['extras']}, other objects {m['other_objects']}, "
+              f"absent images {m['absent_images']}", file=sys.stderr)
+    for note in doc.get("log", []):
+        print(f"note: {note}", file=sys.stderr)
+    for task, err in doc.get("model_errors", {}).items():
+        print(f"note: task model {task}: {err}", file=sys.stderr)
+    print(f"wrote {out}/scores.csv, summary.csv, summary.json, table.md, table.tex"
+          + (", figures/" if doc.get("figures") else ""), file=sys.stderr)
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("evaluate", help="score results files (BOP CSV or 4x4 matrix folders)",
+                              description="Score pose estimates by task success probability and ADC; write "
+                                          "per-image scores, the summary, the paper's table and figures.")
+    p.add_argument("--dataset", required=True, help="dataset folder (BOP layout with tasks/)")
+    p.add_argument("--results", required=True, nargs="+", metavar="[NAME=]PATH",
+                   help="BOP results CSV files or folders of 4x4 matrices (metres); NAME= names the method")
+    p.add_argument("-o", "--out", required=True, help="output folder")
+    p.add_argument("--obj-id", type=int, default=None, help="object of matrix files whose names give none")
+    add_evaluation_args(p)
+    p.set_defaults(func=run)
+
+
+def _named(item):
+    name, sep, path = item.partition("=")
+    if sep and name and "/" not in name and path:
+        return (name, path)
+    return item
+
+
+def run(args) -> int:
+    from ..evaluation.benchmark import evaluate
+
+    doc = evaluate(args.dataset, [_named(r) for r in args.results], args.out, obj_id=args.obj_id,
+                   **evaluation_kwargs(args))
+    print_outcome(doc, args.out)
+    return 0
