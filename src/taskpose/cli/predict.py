@@ -1,0 +1,40 @@
+"""``taskpose predict MODEL.npz POSES.csv``: success probability of grasp poses."""
+from __future__ import annotations
+
+import sys
+import warnings
+
+import numpy as np
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("predict", help="success probability of poses under a fitted model",
+                              description="p = P(X=1|theta) per pose; poses as 6-vectors (tx,ty,tz m; rx,ry,rz "
+                                          "rad) or 4x4 matrices (one per row of 16 values, or 4 rows each).")
+    p.add_argument("model", help="model file (.npz) written by taskpose fit")
+    p.add_argument("poses", help="pose file")
+    p.add_argument("-o", "--out", help="write a CSV tx,ty,tz,rx,ry,rz,p instead of printing p")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..files import atomic_write
+    from ..samples import POSE_COLUMNS, read_poses
+    from ..success import SuccessModel
+
+    model = SuccessModel.load(args.model)
+    theta = read_poses(args.poses)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        p = model.predict_proba(theta)
+    if args.out:
+        with atomic_write(args.out, "w") as fh:
+            fh.write(",".join(POSE_COLUMNS) + ",p\n")
+            for row, value in zip(theta, p):
+                fh.write(",".join(repr(float(v)) for v in row) + f",{value!r}\n")
+        print(f"wrote {len(p)} probabilities to {args.out}", file=sys.stderr)
+    else:
+        sys.stdout.write("".join(f"{v:.6f}\n" for v in p))
+    print(f"{len(p)} poses: mean p {np.mean(p):.4f}; {model.last_outside_} outside the sampling limits (p = 0), "
+          f"{model.last_underflow_} with all kernel weights underflowing (p = 0)", file=sys.stderr)
+    return 0
