@@ -5,6 +5,8 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.taskpose-installed
+# Debian packages only the tests need: the report's browser test (tests/test_report_browser.py)
+TEST_DEBS := chromium chromium-driver
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
@@ -23,9 +25,11 @@ demo: $(STAMP)
 	$(BIN)/taskpose demo --out out
 
 test: $(STAMP)
+	bash scripts/system-deps.sh $(TEST_DEBS)
 	$(BIN)/python -m pytest -q -m "not slow"
 
 test-all: $(STAMP)
+	bash scripts/system-deps.sh $(TEST_DEBS)
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
