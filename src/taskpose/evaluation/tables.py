@@ -18,11 +18,11 @@ def _nan(x):
     return x is None or (isinstance(x, float) and math.isnan(x))
 
 
-def format_adc(x, latex=False) -> str:
-    """ADC in metres the way the paper prints it: 0.08, or 3.83·10⁻³ below 0.01."""
+def format_adc(x, latex=False, scientific=False) -> str:
+    """ADC in metres the way the paper prints it: 0.08, or 3.83·10⁻³ below 0.01 or when ``scientific``."""
     if _nan(x):
         return "–" if not latex else "--"
-    if x == 0 or x >= 0.01:
+    if x == 0 or (x >= 0.01 and not scientific):
         return f"{x:.2f}"
     exp = math.floor(math.log10(abs(x)))
     mant = x / 10 ** exp
@@ -45,7 +45,7 @@ def table_cells(summary, tasks=None, methods=None, latex=False):
             a = by.get((m, t, "all"))
             row.append("–" if a is None or _nan(a["share_p90"]) else f"{100 * a['share_p90']:.0f}{pct}")
             row.append(format_adc(None if a is None else a["avg_adc"], latex))
-            row.append(format_adc(None if a is None else a["best25_adc"], latex))
+            row.append(format_adc(None if a is None else a["best25_adc"], latex, scientific=True))
             if latex:
                 row = [c.replace("–", "--") for c in row]
             cells[(m, t)] = row
