@@ -23,7 +23,7 @@ def register(subparsers) -> None:
                                        "skips the search")
     p.add_argument("--neighbors", choices=("auto", "exact", "local"), default="auto",
                    help="exact sums, or the local cut-off for large N (default: auto)")
-    p.add_argument("--radius", type=float, default=5.0, help="local cut-off in scaled distance (default 5)")
+    p.add_argument("--radius", type=float, default=6.0, help="local cut-off in scaled distance (default 6)")
     p.add_argument("--max-iter", type=int, default=100, help="bandwidth search iterations (default 100)")
     p.add_argument("--seed", type=int, default=None, help="seed of the random checks; recorded as provenance")
     p.set_defaults(func=run)

@@ -143,7 +143,7 @@ class SuccessModel:
     True
     """
 
-    def __init__(self, bandwidth=None, limits=None, *, neighbors="auto", radius=5.0, max_iter=100,
+    def __init__(self, bandwidth=None, limits=None, *, neighbors="auto", radius=6.0, max_iter=100,
                  loo_subsample=None, random_state=None):
         self.bandwidth = bandwidth
         self.limits = limits
@@ -465,7 +465,7 @@ class SuccessModel:
         h = check_bandwidth(arrays["bandwidth"], source=path)
         limits = _check_limits_any(arrays["limits"], source=path)
         model = cls(bandwidth=h, limits=limits, neighbors=meta.get("neighbors", "auto"),
-                    radius=float(meta.get("radius", 5.0)))
+                    radius=float(meta.get("radius", 6.0)))
         model.theta_, model.y_, model.bandwidth_, model.limits_ = theta, y, h, limits
         model.limits_from_data_ = bool(meta.get("limits_from_data", False))
         model.metadata_ = meta
