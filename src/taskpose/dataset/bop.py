@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import functools
 import json
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -638,12 +637,8 @@ def write_models(root, meshes: dict, clouds: dict | None = None, symmetries: dic
         write_ply(root / "models" / f"obj_{obj_id:06d}.ply", np.asarray(mesh.vertices) * 1e3,
                   np.asarray(mesh.vertex_normals), colors, np.asarray(mesh.faces))
         info[str(obj_id)] = models_info_entry(mesh.vertices, (symmetries or {}).get(obj_id, ()))
-    write_json(root / "models" / "models_info.json", info)
+    if meshes:
+        write_json(root / "models" / "models_info.json", info)
     for obj_id, cloud in sorted((clouds or {}).items()):
         write_ply(root / "models_reconstructed" / f"obj_{obj_id:06d}.ply", cloud.points * 1e3, cloud.normals,
                   cloud.colors)
-
-
-def _ids_from_name(name: str) -> int:
-    m = re.match(r"(\d+)", name)
-    return int(m.group(1)) if m else -1

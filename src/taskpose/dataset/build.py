@@ -1,0 +1,475 @@
+"""The benchmark dataset generator (paper Sec. 4, RGB-D dataset), in BOP format.
+
+For each part: the exact mesh and the fused point-cloud model; one scene
+folder per (part, setting), ``images_per_setting`` images each, rendered
+with the stereo noise model; ground truth of every part in every image, the
+target's canonical grasp in the sensor frame, visibility masks and visible
+fractions; the task files with their fitted success models.
+
+Reproducible and resumable: image j of (part, setting) draws from its own
+seed ``item_seed(seed, index)`` with a fixed index per (part, setting, j),
+so the same seed gives the same images whatever the worker count, and a
+smaller build is a prefix of a larger one. Every image's files are written
+atomically and its annotations appended durably to ``.build/records.jsonl``;
+an interrupted build resumes from there. The scene JSON files, the targets
+and ``dataset_info.json`` are written last: a folder with
+``dataset_info.json`` is complete.
+"""
+from __future__ import annotations
+
+import functools
+import json
+import shutil
+import time
+from dataclasses import asdict, dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..errors import InputError
+from ..files import append_durably, atomic_write, sha256_file
+from ..parallel import item_rng, make_executor, progress_bar
+from .bop import SETTINGS, TARGETS_FILE, pose_to_bop, write_depth_png, write_image, write_json, write_models
+from .camera import D415_848x480
+from .noise import StereoNoise, apply_noise
+from .render import Renderer
+
+__all__ = ["BuildConfig", "build_dataset", "scene_id_of", "INFO_FILE"]
+
+INFO_FILE = "dataset_info.json"
+_IMAGE_INDEX_STRIDE = 100_000  # seed index = (part * 3 + setting) * stride + image: prefixes stay the same
+_MODEL_INDEX_BASE = 10_000_000
+
+
+@dataclass(frozen=True)
+class BuildConfig:
+    """What determines the dataset's content (stored in dataset_info.json).
+
+    Attributes
+    ----------
+    images_per_setting : images per (part, setting); the paper has 50
+    seed : run seed
+    parts : part names (``taskpose.parts``)
+    settings : subset of ("single", "multi", "occ")
+    depth_scale : mm per unit of the depth PNGs
+    model_views : views fused into each point-cloud model
+    model_voxel : m, voxel of the fused models
+    rgb_ext : ".jpg" or ".png"
+    noise : StereoNoise parameters as a dict
+    """
+
+    images_per_setting: int = 50
+    seed: int = 0
+    parts: tuple = ("motor_cap_1", "motor_frame", "motor_cap_2", "faceplate")
+    settings: tuple = SETTINGS
+    depth_scale: float = 0.1
+    model_views: int = 48
+    model_voxel: float = 1e-3
+    rgb_ext: str = ".jpg"
+    noise: dict = field(default_factory=lambda: asdict(StereoNoise()))
+
+    def content_key(self) -> dict:
+        """The fields that must match to resume (images_per_setting may grow)."""
+        d = asdict(self)
+        d.pop("images_per_setting")
+        d["parts"], d["settings"] = list(self.parts), list(self.settings)
+        return d
+
+
+def scene_id_of(part_index: int, setting_index: int) -> int:
+    """BOP scene id of (part, setting): 1..12 for four parts and three settings."""
+    return part_index * len(SETTINGS) + setting_index + 1
+
+
+# ---------------------------------------------------------------------------------------------
+# workers (module level: picklable)
+
+@functools.lru_cache(maxsize=None)
+def _part_specs(parts: tuple):
+    from ..parts import OBJ_IDS, part_color, part_mesh
+    from .scenes import PartSpec, stable_poses
+
+    specs = []
+    for name in parts:
+        mesh = part_mesh(name)
+        poses, probs = stable_poses(mesh)
+        specs.append(PartSpec(name, int(OBJ_IDS[name]), mesh, np.asarray(part_color(name), dtype=np.uint8),
+                              poses, probs))
+    return specs
+
+
+@functools.lru_cache(maxsize=None)
+def _tasks_by_part() -> dict:
+    from ..tasks import builtin_task_names, load_task
+
+    out = {}
+    for name in builtin_task_names():
+        task = load_task(name)
+        out.setdefault(task.part, task)
+    return out
+
+
+def _bbox(mask):
+    rows, cols = np.nonzero(mask)
+    if len(rows) == 0:
+        return [-1, -1, -1, -1]
+    return [int(cols.min()), int(rows.min()), int(cols.max() - cols.min() + 1), int(rows.max() - rows.min() + 1)]
+
+
+def _write_mask(path, mask):
+    import cv2
+
+    ok, buf = cv2.imencode(".png", mask.astype(np.uint8) * 255)
+    with atomic_write(path, "wb") as fh:
+        fh.write(buf.tobytes())
+
+
+def render_image(job: dict) -> dict:
+    """Generate, render and write one test image; return its annotations (the BOP entries).
+
+    ``job`` holds: root, part_index, setting, scene_id, im_id, seed_index, config (BuildConfig as dict).
+    """
+    from .scenes import generate_scene
+
+    cfg = job["config"]
+    parts = tuple(cfg["parts"])
+    specs = _part_specs(parts)
+    target = specs[job["part_index"]]
+    others = [s for k, s in enumerate(specs) if k != job["part_index"]]
+    camera = D415_848x480(cfg["depth_scale"])
+    rng = item_rng(cfg["seed"], job["seed_index"])
+    scene = generate_scene(rng, target, others, job["setting"], camera)
+    renderer = Renderer(scene.objects)
+    T_ws = scene.T_world_sensor
+    view = renderer.render(camera, T_ws, rng=rng)
+    depth = apply_noise(view.depth, view.cos_incidence, camera, rng, StereoNoise(**cfg["noise"]),
+                        renderer=renderer, T_world_sensor=T_ws)
+    root = Path(job["root"])
+    sdir = root / "test" / f"{job['scene_id']:06d}"
+    im = job["im_id"]
+    write_image(sdir / "rgb" / f"{im:06d}{cfg['rgb_ext']}", view.rgb)
+    write_depth_png(sdir / "depth" / f"{im:06d}.png", depth, cfg["depth_scale"])
+    # Annotated objects: the target first, then the other parts; distractors and the table are not.
+    order = [scene.target_index] + [k for k, o in enumerate(scene.objects) if o.obj_id and k != scene.target_index]
+    T_sw = np.linalg.inv(T_ws)
+    gts, infos = [], []
+    for g, k in enumerate(order):
+        obj = scene.objects[k]
+        T_sm = T_sw @ obj.T_world_model
+        full, px_all, bbox_obj = renderer.silhouette(k, camera, T_ws)
+        visib = view.label == k
+        px_visib = int(visib.sum())
+        _write_mask(sdir / "mask" / f"{im:06d}_{g:06d}.png", full)
+        _write_mask(sdir / "mask_visib" / f"{im:06d}_{g:06d}.png", visib)
+        gts.append({**pose_to_bop(T_sm), "obj_id": int(obj.obj_id)})
+        infos.append({"bbox_obj": list(bbox_obj), "bbox_visib": _bbox(visib), "px_count_all": int(px_all),
+                      "px_count_valid": int((visib & (depth > 0)).sum()), "px_count_visib": px_visib,
+                      "visib_fract": float(px_visib / px_all) if px_all else 0.0})
+    task = _tasks_by_part().get(target.name)
+    T_sg = T_sw @ scene.objects[scene.target_index].T_world_model @ (
+        task.T_model_grasp if task is not None else np.eye(4))
+    grasp = pose_to_bop(T_sg)
+    return {
+        "scene_id": job["scene_id"], "im_id": im,
+        "camera": {"cam_K": [float(v) for v in camera.K.reshape(-1)], "depth_scale": float(cfg["depth_scale"])},
+        "gt": gts, "gt_info": infos,
+        "grasp": [{"obj_id": int(target.obj_id), "task": task.name if task else None,
+                   "cam_R_g2c": grasp["cam_R_m2c"], "cam_t_g2c": grasp["cam_t_m2c"]}],
+        "target": {"obj_id": int(target.obj_id), "task": task.name if task else None, "setting": job["setting"]},
+        "scene": {"n_objects": len(scene.objects) - 1, "names": [o.name for o in scene.objects[1:]],
+                  "distance": float(scene.params["distance"]),
+                  "elevation_deg": float(np.degrees(scene.params["elevation"]))},
+    }
+
+
+def reconstruct_part(job: dict) -> dict:
+    """Fuse the point-cloud model of one part (worker function)."""
+    from .models import reconstruct_model
+
+    cfg = job["config"]
+    spec = _part_specs(tuple(cfg["parts"]))[job["part_index"]]
+    cloud = reconstruct_model(spec.mesh, spec.color, rng=item_rng(cfg["seed"], job["seed_index"]),
+                              n_views=cfg["model_views"], voxel=cfg["model_voxel"],
+                              camera=D415_848x480(cfg["depth_scale"]), noise=StereoNoise(**cfg["noise"]))
+    return {"obj_id": spec.obj_id, "cloud": cloud}
+
+
+def _work(job: dict):
+    return {"model": reconstruct_part, "task": fit_task_job, "image": render_image}[job["kind"]](job)
+
+
+# ---------------------------------------------------------------------------------------------
+# task models
+
+def default_task_models_dir() -> Path:
+    """The task models shipped with the package (``taskpose/data/models``)."""
+    return Path(str(resources.files("taskpose") / "data" / "models"))
+
+
+def install_task_models(out, tasks, source_dir=None, seed: int = 0) -> dict:
+    """Copy each task's fitted model (and its samples, provenance, validation figure) into
+    ``out/tasks`` and write the task files pointing to them.
+
+    A task with no model in ``source_dir`` gets a provisional one fitted on the
+    synthetic success function, marked ``provisional`` in its metadata.
+
+    Returns
+    -------
+    {task name: {"model": file name or None, "provisional": bool, "source": str, "sha256": str|None}}
+    """
+    from ..tasks import save_task
+    import dataclasses
+
+    out = Path(out)
+    folder = out / "tasks"
+    folder.mkdir(parents=True, exist_ok=True)
+    source_dir = Path(source_dir) if source_dir is not None else default_task_models_dir()
+    report = {}
+    for task in tasks:
+        src = source_dir / f"{task.name}.npz"
+        entry = {"model": None, "provisional": False, "source": None, "sha256": None}
+        dst = folder / f"{task.name}.npz"
+        if src.is_file():
+            for p in sorted(source_dir.glob(f"{task.name}[._]*")):
+                if p.is_file():
+                    shutil.copy2(p, folder / p.name)
+            entry.update(model=src.name, source=str(src.name), sha256=sha256_file(src),
+                         provisional=_model_is_provisional(src))
+        elif dst.is_file() or fit_provisional_model(task, dst, seed=seed):
+            entry.update(model=dst.name, provisional=_model_is_provisional(dst),
+                         source="synthetic success function", sha256=sha256_file(dst))
+        notes = task.notes
+        if entry["provisional"]:
+            notes = (notes + " " if notes else "") + "PROVISIONAL task model (synthetic success function, " \
+                "not simulated samples)."
+        save_task(dataclasses.replace(task, model=entry["model"], notes=notes, path=None), folder / f"{task.name}.json")
+        with atomic_write(folder / f"{task.name}_provenance.json") as fh:
+            json.dump(entry, fh, indent=2)
+        report[task.name] = entry
+    return report
+
+
+def _model_is_provisional(path) -> bool:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["metadata"])) if "metadata" in z else {}
+    except Exception:
+        return False
+    return bool(meta.get("provisional", False))
+
+
+def fit_provisional_model(task, path, seed: int = 0, n_samples: int = 3300) -> bool:
+    """Fit a task model on the synthetic success function (``taskpose.success.synthetic``), marked
+    ``provisional`` in its metadata, with its samples (``<task>_samples.csv``) and validation figure
+    (``<task>_validation.png``, model vs the true function along each axis) beside it.
+
+    3,300 samples: the paper's count of valid samples per task. Returns False (and writes
+    nothing) when the success-model package is not available.
+    """
+    try:
+        from ..samples import write_samples
+        from ..success import SuccessModel
+        from ..success.synthetic import SyntheticSuccess, plot_slices, sample_synthetic
+    except ImportError:
+        return False
+    path = Path(path)
+    samples = sample_synthetic(task, n_samples, rng=seed)
+    write_samples(path.with_name(f"{task.name}_samples.csv"), samples)
+    model = SuccessModel(limits=task.limits).fit(samples.theta, samples.y, provenance={
+        "provisional": True, "setup": "synthetic success function (taskpose.success.synthetic)",
+        "task": task.name, "task_sha256": task.sha256, "seed": seed,
+        "sample_file": f"{task.name}_samples.csv"})
+    model.save(path)
+    try:
+        plot_slices(model, path.with_name(f"{task.name}_validation.png"), truth=SyntheticSuccess(task.limits))
+    except Exception:  # the figure is a courtesy; the model is what matters
+        pass
+    return True
+
+
+def fit_task_job(job: dict) -> dict:
+    """Worker: a provisional task model into the dataset's tasks folder."""
+    from ..tasks import load_task
+
+    ok = fit_provisional_model(load_task(job["task"]), job["path"], seed=job["seed"])
+    return {"task": job["task"], "fitted": ok}
+
+
+# ---------------------------------------------------------------------------------------------
+# the build
+
+def _read_records(log: Path) -> dict:
+    done = {}
+    if log.is_file():
+        for line in log.read_text().splitlines():
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # a torn last line from a crash
+            done[(rec["scene_id"], rec["im_id"])] = rec
+    return done
+
+
+def build_dataset(out, *, images_per_setting: int = 50, seed: int = 0, workers: int | None = None,
+                  task_models=None, parts=None, settings=SETTINGS, model_views: int = 48,
+                  depth_scale: float = 0.1, executor=None, progress: bool = True, log=print) -> dict:
+    """Generate the benchmark dataset in ``out`` (BOP layout; see the module docstring).
+
+    Parameters
+    ----------
+    out : folder (created; resumed when it holds an interrupted build with the same configuration)
+    images_per_setting : images per (part, setting)
+    seed : run seed
+    workers : worker processes (None: every core; 1: in process)
+    task_models : folder of fitted task models ``<task>.npz`` (default: the package's)
+    parts : part names (default: all four)
+    settings : settings to generate
+    model_views : views fused per point-cloud model
+    depth_scale : mm per depth unit
+    executor : an existing ``taskpose.parallel`` executor (overrides ``workers``)
+
+    Returns
+    -------
+    dict : the content of ``dataset_info.json``
+    """
+    from ..parts import PART_NAMES
+
+    t0 = time.time()
+    out = Path(out)
+    cfg = BuildConfig(images_per_setting=int(images_per_setting), seed=int(seed),
+                      parts=tuple(parts or PART_NAMES), settings=tuple(settings), depth_scale=float(depth_scale),
+                      model_views=int(model_views))
+    if images_per_setting < 1:
+        raise InputError(f"images per setting must be >= 1, got {images_per_setting}")
+    unknown = [p for p in cfg.parts if p not in PART_NAMES]
+    if unknown:
+        raise InputError(f"unknown parts {unknown}; parts are {list(PART_NAMES)}")
+    bad = [s for s in cfg.settings if s not in SETTINGS]
+    if bad:
+        raise InputError(f"unknown settings {bad}; settings are {list(SETTINGS)}")
+    info_path = out / INFO_FILE
+    if info_path.is_file():
+        info = json.loads(info_path.read_text())
+        if info.get("config") == {**cfg.content_key(), "images_per_setting": cfg.images_per_setting}:
+            log(f"dataset in {out} is complete; reusing it")
+            return info
+    state = out / ".build"
+    state.mkdir(parents=True, exist_ok=True)
+    cfg_path = state / "config.json"
+    if cfg_path.is_file():
+        old = json.loads(cfg_path.read_text())
+        if old != cfg.content_key():
+            raise InputError("the folder holds a build with another configuration (seed, parts, ...); "
+                             "choose another --out or delete it", path=out)
+    else:
+        with atomic_write(cfg_path) as fh:
+            json.dump(cfg.content_key(), fh, indent=2)
+    if info_path.is_file():
+        info_path.unlink()  # growing an existing build: it is incomplete until the end
+    cfg_dict = {**asdict(cfg), "parts": list(cfg.parts), "settings": list(cfg.settings)}
+
+    jobs = []
+    clouds_dir = out / "models_reconstructed"
+    for k, name in enumerate(cfg.parts):
+        if not (clouds_dir / f"obj_{_part_specs(cfg.parts)[k].obj_id:06d}.ply").is_file():
+            jobs.append({"kind": "model", "part_index": k, "seed_index": _MODEL_INDEX_BASE + k, "config": cfg_dict})
+    tasks = [t for p, t in _tasks_by_part().items() if p in cfg.parts]
+    source_dir = Path(task_models) if task_models is not None else default_task_models_dir()
+    if task_models is not None and not source_dir.is_dir():
+        raise InputError("task models folder not found", path=source_dir)
+    for task in tasks:
+        dst = out / "tasks" / f"{task.name}.npz"
+        if not (source_dir / f"{task.name}.npz").is_file() and not dst.is_file():
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            jobs.append({"kind": "task", "task": task.name, "path": str(dst), "seed": cfg.seed})
+    log_path = state / "records.jsonl"
+    done = _read_records(log_path)
+    for k, name in enumerate(cfg.parts):
+        for s, setting in enumerate(SETTINGS):
+            if setting not in cfg.settings:
+                continue
+            sid = scene_id_of(k, s)
+            for j in range(cfg.images_per_setting):
+                if (sid, j) in done:
+                    continue
+                jobs.append({"kind": "image", "root": str(out), "part_index": k, "setting": setting,
+                             "scene_id": sid, "im_id": j, "config": cfg_dict,
+                             "seed_index": (k * len(SETTINGS) + s) * _IMAGE_INDEX_STRIDE + j})
+    n_images = len(cfg.parts) * len(cfg.settings) * cfg.images_per_setting
+    specs = _part_specs(cfg.parts)
+    meshes = {s.obj_id: _colored(s.mesh, s.color) for s in specs}
+    write_models(out, meshes)
+    if jobs:
+        ex = executor if executor is not None else make_executor(workers)
+        try:
+            bar = progress_bar(len(jobs), "dataset build", unit="item") if progress else None
+            with open(log_path, "a") as fh:
+                for _, result in ex.map(_work, jobs, chunksize=1, bar=bar):
+                    if "cloud" in result:
+                        write_models(out, {}, {result["obj_id"]: result["cloud"]})
+                    elif "task" in result:
+                        pass  # written by the worker; installed below
+                    else:
+                        append_durably(fh, json.dumps(result) + "\n")
+                        done[(result["scene_id"], result["im_id"])] = result
+            if bar is not None:
+                bar.close()
+        finally:
+            if executor is None:
+                ex.close()
+    task_report = install_task_models(out, tasks, source_dir, seed=cfg.seed)
+    info = _write_annotations(out, cfg, done, task_report)
+    info["build_seconds"] = round(time.time() - t0, 1)
+    info["n_images"] = n_images
+    with atomic_write(info_path) as fh:
+        json.dump(info, fh, indent=2)
+    return info
+
+
+def _colored(mesh, color):
+    m = mesh.copy()
+    m.visual.vertex_colors = np.tile(np.r_[np.asarray(color, dtype=np.uint8), 255], (len(m.vertices), 1))
+    return m
+
+
+def _write_annotations(out: Path, cfg: BuildConfig, done: dict, task_report: dict) -> dict:
+    """scene_camera / scene_gt / scene_gt_info / scene_grasp per scene, the targets, the camera."""
+    by_scene: dict[int, list] = {}
+    for (sid, im), rec in done.items():
+        if im < cfg.images_per_setting:
+            by_scene.setdefault(sid, []).append(rec)
+    targets = []
+    visib: dict[str, list] = {s: [] for s in SETTINGS}
+    for sid in sorted(by_scene):
+        recs = sorted(by_scene[sid], key=lambda r: r["im_id"])
+        sdir = out / "test" / f"{sid:06d}"
+        write_json(sdir / "scene_camera.json", {str(r["im_id"]): r["camera"] for r in recs})
+        write_json(sdir / "scene_gt.json", {str(r["im_id"]): r["gt"] for r in recs})
+        write_json(sdir / "scene_gt_info.json", {str(r["im_id"]): r["gt_info"] for r in recs})
+        write_json(sdir / "scene_grasp.json", {str(r["im_id"]): r["grasp"] for r in recs})
+        for r in recs:
+            t = r["target"]
+            targets.append({"im_id": r["im_id"], "inst_count": 1, "obj_id": t["obj_id"], "scene_id": sid,
+                            "setting": t["setting"], "task": t["task"]})
+            visib[t["setting"]].append(r["gt_info"][0]["visib_fract"])
+    write_json(out / TARGETS_FILE, targets)
+    cam = D415_848x480(cfg.depth_scale)
+    write_json(out / "camera.json", {"cx": float(cam.K[0, 2]), "cy": float(cam.K[1, 2]), "depth_scale": cfg.depth_scale,
+                                     "fx": float(cam.K[0, 0]), "fy": float(cam.K[1, 1]), "height": cam.height,
+                                     "width": cam.width})
+    return {
+        "format": "taskpose-bop", "taskpose_version": __version__,
+        "config": {**cfg.content_key(), "images_per_setting": cfg.images_per_setting},
+        "sensor": "simulated Intel RealSense D415, 848x480 depth mode",
+        "n_targets": len(targets),
+        "visib_fract": {s: _summary(v) for s, v in visib.items() if v},
+        "tasks": task_report,
+        "provisional_task_models": sorted(k for k, v in task_report.items() if v["provisional"]),
+    }
+
+
+def _summary(values) -> dict:
+    v = np.asarray(values, dtype=np.float64)
+    return {"n": int(len(v)), "min": float(v.min()), "median": float(np.median(v)), "max": float(v.max())}
