@@ -31,7 +31,7 @@ def run(args) -> int:
         with atomic_write(args.out, "w") as fh:
             fh.write(",".join(POSE_COLUMNS) + ",p\n")
             for row, value in zip(theta, p):
-                fh.write(",".join(repr(float(v)) for v in row) + f",{value!r}\n")
+                fh.write(",".join(repr(float(v)) for v in row) + f",{float(value)!r}\n")
         print(f"wrote {len(p)} probabilities to {args.out}", file=sys.stderr)
     else:
         sys.stdout.write("".join(f"{v:.6f}\n" for v in p))
