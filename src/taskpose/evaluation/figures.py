@@ -41,9 +41,11 @@ def save_figure(fig: Figure, stem) -> list[Path]:
     for ext, kw in ((".png", {"dpi": 120}), (".pdf", {})):
         path = stem.with_suffix(ext)
         tmp = path.with_name(f".{path.name}.tmp{ext}")
-        fig.savefig(tmp, **kw)  # constrained layout already fits; "tight" would draw twice
+        fig.savefig(tmp, **kw)
         tmp.replace(path)
         out.append(path)
+        # the layout is solved now: keep it for the PDF instead of solving it again
+        fig.set_layout_engine("none")
     return out
 
 
@@ -185,11 +187,14 @@ def fig_succ_adc_xyplot(series_by_task, stem, ncols=2):
 def read_controlled(path):
     """A controlled per-axis experiment as {axis: (values (n,), success rate (n,), trials (n,))}.
 
-    CSV with ``#`` comment lines and a header holding ``axis`` (tx ... rz or
+    CSV (``taskpose validate``'s ``validation.csv``, or its folder) with ``#``
+    comment lines and a header holding ``axis`` (tx ... rz or
     0-5) and ``value`` (m or rad), and either ``rate`` (or ``p``), or
     ``successes`` and ``trials``, or ``y`` (one row per trial, 0/1).
     """
     path = Path(path)
+    if path.is_dir():  # the output folder of `taskpose validate`
+        path = path / "validation.csv"
     if not path.is_file():
         raise InputError("controlled experiment file not found", path=path)
     with open(path, newline="") as fh:
