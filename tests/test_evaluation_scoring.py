@@ -167,3 +167,17 @@ def test_symmetries_from_model_info():
     # each one keeps the axis point (offset) fixed
     assert np.allclose(cont[:, :3, :3] @ [0.01, 0, 0] + cont[:, :3, 3], [0.01, 0, 0])
     assert symmetries_from_model_info({}).shape == (0, 4, 4)
+
+
+def test_plain_bop_dataset_without_tasks_gets_bop_errors_per_object():
+    ds = FakeDataset(n_images=6, with_obj2=False)
+    ds._tasks = {}
+    ds._targets = [FakeTarget(t.scene_id, t.im_id, t.obj_id, 1, None, None) for t in ds._targets]
+    T = ds.gt(1, 0)[0].T_sensor_model
+    rows, _ = score_results(EvaluationContext(ds), Results("x", "m", [Estimate(1, 0, 1, 1, T @ phi([0.002, 0, 0, 0, 0, 0]))],
+                                                             []))
+    assert rows[0]["status"] == "no_task" and rows[0]["adc_m"] == pytest.approx(0.002)
+    assert rows[0]["te_m"] == pytest.approx(0.002) and np.isnan(rows[0]["p"])
+    summ = [a for a in summarize(rows, n_boot=10) if a["setting"] == "all"]
+    assert [a["task"] for a in summ] == ["obj_1"]
+    assert summ[0]["avg_adc"] == pytest.approx(0.002) and np.isnan(summ[0]["avg_p"])

@@ -293,18 +293,20 @@ def summarize(rows, n_boot=1000, seed=0, settings=SETTINGS):
 
     Returns
     -------
-    list of dict: method, task, setting, n, n_scored, n_missing, avg_p (+ _lo,
+    list of dict: method, task (``obj_<id>`` for rows without a task), setting,
+    n, n_scored, n_missing, avg_p (+ _lo,
     _hi), share_p90, avg_adc, best25_adc (each with a 95% interval), and
     spearman_rho / spearman_p between ADC and p. ADC averages go over the
     instances that received an estimate; p over all (missing = 0).
     """
     methods = list(dict.fromkeys(r["method"] for r in rows))
-    tasks = sorted({r["task"] for r in rows if r["task"]})
+    group = {id(r): r["task"] or f"obj_{int(r['obj_id'])}" for r in rows}  # plain BOP data: per object
+    tasks = sorted(set(group.values()))
     out = []
     k = 0
     for method in methods:
         for task in tasks:
-            sel = [r for r in rows if r["method"] == method and r["task"] == task]
+            sel = [r for r in rows if r["method"] == method and group[id(r)] == task]
             if not sel:
                 continue
             for setting in tuple(settings) + ("all",):
