@@ -17,7 +17,21 @@ Conventions
 
 OpenCV 5 removed ``estimatePoseSingleMarkers``: the pose comes from
 ``cv2.solvePnP(..., SOLVEPNP_IPPE_SQUARE)`` on subpixel-refined corners,
-followed by a Levenberg-Marquardt refinement.
+followed by a Levenberg-Marquardt refinement. ArUco's own corner refinement
+leaves corners ~0.15 px inside the square (1.2 mm of depth error for a 4 cm
+marker at 0.35 m); ``refine_corners_by_edges`` fits the four edges instead.
+
+Choosing marker and camera: the tilt of a small, nearly fronto-parallel
+marker is the weakly observed part of its pose (error ∝ z² / (f · size²)).
+Measured with ``pose_noise`` on synthetic views (2 grey levels of pixel
+noise, one frame; RMS / max over 30 views)::
+
+    4 cm at 0.35 m, 640x480, 45 deg vertical FOV   0.05 / 0.09 mm   0.11 / 0.27 deg
+    5 cm at 0.25 m, 640x480, 30 deg                0.014 / 0.035 mm 0.026 / 0.072 deg
+    6 cm at 0.25 m, 640x480, 30 deg                0.009 / 0.021 mm 0.016 / 0.050 deg
+
+Task 1's tightest limits (±1 mm, ±0.5 deg) ask for less than 0.2 mm and
+0.1 deg: a 5 cm marker seen from 0.25 m by a 30 deg camera is enough.
 """
 from __future__ import annotations
 
@@ -29,7 +43,7 @@ from scipy.spatial.transform import Rotation
 
 __all__ = ["MarkerSpec", "marker_image", "texture_side", "marker_corners_3d", "detect_marker_corners", "refine_corners_by_edges",
            "estimate_marker_pose", "detect_marker_pose", "average_poses", "render_marker_view",
-           "camera_matrix"]
+           "camera_matrix", "pose_noise"]
 
 
 @dataclass(frozen=True)
@@ -116,7 +130,8 @@ def _detector(spec: MarkerSpec):
     return cv2.aruco.ArucoDetector(spec.aruco_dictionary(), params)
 
 
-def refine_corners_by_edges(gray, corners, *, half_width: float = 3.0, samples: int = 40) -> np.ndarray:
+def refine_corners_by_edges(gray, corners, *, half_width: float = 3.6, samples: int = 40,
+                            blur_sigma: float = 1.2) -> np.ndarray:
     """Corners as intersections of the square's four edges, each fitted to subpixel edge points.
 
     Along each edge (its middle 80 %), the grey profile across the edge is
@@ -133,15 +148,31 @@ def refine_corners_by_edges(gray, corners, *, half_width: float = 3.0, samples: 
     corners : (4, 2) float, initial corners (ArUco order), pixels
     half_width : float, pixels, half length of each profile across the edge
     samples : int, profiles per edge
+    blur_sigma : float, pixels; a Gaussian blur first smooths the aliased edge
+        so that the bilinear profile's half-level crossing is unbiased (measured:
+        halves the corner error of sharp renders; a symmetric blur does not move an edge)
 
     Returns
     -------
     corners : (4, 2) float64; the input corners where an edge could not be fitted
     """
+    c = np.asarray(corners, dtype=np.float64).reshape(4, 2)
+    # Work on the marker's neighbourhood only (blur and profiles), then shift back.
+    pad = int(np.ceil(half_width + 4 * blur_sigma + 2))
+    gray = np.asarray(gray)
+    x0, y0 = (max(int(np.floor(v)) - pad, 0) for v in c.min(axis=0))
+    x1 = min(int(np.ceil(c[:, 0].max())) + pad + 1, gray.shape[1])
+    y1 = min(int(np.ceil(c[:, 1].max())) + pad + 1, gray.shape[0])
+    img = gray[y0:y1, x0:x1].astype(np.float64)
+    if blur_sigma > 0:
+        img = cv2.GaussianBlur(img, (0, 0), blur_sigma)
+    origin = np.array([x0, y0], dtype=np.float64)
+    return _refine_in_window(img, c - origin, half_width, samples) + origin
+
+
+def _refine_in_window(img, c, half_width, samples):
     from scipy.ndimage import map_coordinates
 
-    img = np.asarray(gray, dtype=np.float64)
-    c = np.asarray(corners, dtype=np.float64).reshape(4, 2)
     steps = np.linspace(-half_width, half_width, int(8 * half_width) + 1)
     lines = []
     for k in range(4):
@@ -159,21 +190,18 @@ def refine_corners_by_edges(gray, corners, *, half_width: float = 3.0, samples: 
         lo = prof[:, :3].mean(axis=1)
         hi = prof[:, -3:].mean(axis=1)
         level = 0.5 * (lo + hi)
-        good = []
-        for i in range(len(prof)):
-            if abs(hi[i] - lo[i]) < 20:
-                continue
-            sign = np.sign(hi[i] - lo[i])
-            above = sign * (prof[i] - level[i]) > 0
-            j = np.flatnonzero(above[1:] & ~above[:-1])
-            if len(j) != 1:
-                continue
-            j = j[0]
-            f0, f1 = prof[i, j] - level[i], prof[i, j + 1] - level[i]
-            off = steps[j] + (steps[j + 1] - steps[j]) * f0 / (f0 - f1)
-            good.append(base[i] + off * n)
-        if len(good) < samples // 2:
+        sign = np.sign(hi - lo)[:, None]
+        above = sign * (prof - level[:, None]) > 0
+        cross = above[:, 1:] & ~above[:, :-1]                       # dark-to-bright steps
+        ok = (cross.sum(axis=1) == 1) & (np.abs(hi - lo) >= 20)      # one clean edge, enough contrast
+        if ok.sum() < samples // 2:
             return c
+        rows = np.flatnonzero(ok)
+        j = cross[rows].argmax(axis=1)
+        f0 = prof[rows, j] - level[rows]
+        f1 = prof[rows, j + 1] - level[rows]
+        off = steps[j] + (steps[j + 1] - steps[j]) * f0 / (f0 - f1)
+        good = base[rows] + off[:, None] * n
         q = np.array(good)
         mean = q.mean(axis=0)
         _, _, vt = np.linalg.svd(q - mean)
@@ -305,3 +333,34 @@ def render_marker_view(spec: MarkerSpec, K, T_sensor_marker, width: int, height:
     if noise_sigma > 0:
         img = img + np.random.default_rng(rng).normal(0.0, noise_sigma, img.shape)
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def pose_noise(spec: MarkerSpec, K, width: int, height: int, T_sensor_marker, *, views: int = 50, frames: int = 1,
+               noise_sigma: float = 2.0, jitter=(0.01, 0.2), seed: int = 0) -> dict:
+    """Error statistics of ``detect_marker_pose`` on synthetic views near a nominal pose.
+
+    Each view moves the marker by up to ``jitter`` (m, rad) about the nominal
+    ``T_sensor_marker``, renders ``frames`` noisy images and detects; errors
+    are against the true pose.
+
+    Returns
+    -------
+    dict with ``t_rms``, ``t_max`` (m), ``r_rms``, ``r_max`` (rad), ``missed`` (views not detected)
+    """
+    from .. import se3
+
+    rng = np.random.default_rng(seed)
+    et, er, missed = [], [], 0
+    for _ in range(views):
+        T = np.asarray(T_sensor_marker, dtype=np.float64) @ se3.phi(
+            np.r_[rng.uniform(-jitter[0], jitter[0], 3), rng.uniform(-jitter[1], jitter[1], 3)])
+        images = [render_marker_view(spec, K, T, width, height, noise_sigma=noise_sigma, rng=rng) for _ in range(frames)]
+        Te = detect_marker_pose(images, K, spec)
+        if Te is None:
+            missed += 1
+            continue
+        et.append(se3.translation_error(Te, T))
+        er.append(se3.rotation_error(Te, T))
+    et, er = np.array(et), np.array(er)
+    return {"t_rms": float(np.sqrt(np.mean(et**2))), "t_max": float(et.max()),
+            "r_rms": float(np.sqrt(np.mean(er**2))), "r_max": float(er.max()), "missed": missed}

@@ -109,7 +109,7 @@ def _finite_pose(T, what: str) -> np.ndarray:
     return T
 
 
-def teach_marker_grasp(setup: Setup, rng) -> np.ndarray:
+def teach_marker_grasp(setup: Setup, rng, detections: int = 5) -> np.ndarray:
     """The constant T_marker_grasp, by hand guiding (paper Sec. 3.2, Coordinate transformations).
 
     T_marker_grasp = inv(T_world_marker) · T_world_grasp, where
@@ -121,18 +121,23 @@ def teach_marker_grasp(setup: Setup, rng) -> np.ndarray:
     ----------
     setup : Setup
     rng : numpy Generator, passed to ``setup.reset``
+    detections : int, marker detections averaged: the offset is a constant of every
+        later sample, so its noise is worth averaging away
 
     Returns
     -------
     T_marker_grasp : (4, 4) float
     """
+    from .marker import average_poses
+
     setup.reset(rng)
-    T_sensor_marker = setup.detect_marker()
-    if T_sensor_marker is None:
+    seen = [setup.detect_marker() for _ in range(max(1, int(detections)))]
+    seen = [_finite_pose(T, "marker") for T in seen if T is not None]
+    if not seen:
         raise MarkerNotSeen("the marker is not seen at the observation waypoint; cannot teach the grasp")
+    T_sensor_marker = seen[0] if len(seen) == 1 else average_poses(seen)
     T_world_marker = se3.compose(_finite_pose(setup.forward_kinematics(), "fk"),
-                                 np.asarray(setup.hand_eye, dtype=np.float64),
-                                 _finite_pose(T_sensor_marker, "marker"))
+                                 np.asarray(setup.hand_eye, dtype=np.float64), T_sensor_marker)
     T_world_grasp = _finite_pose(setup.teach_canonical_grasp(), "grasp")
     setup.move_object_to_start()
     return se3.invert(T_world_marker) @ T_world_grasp
