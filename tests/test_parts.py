@@ -28,7 +28,7 @@ def test_grasp_frame_between_pads(name):
     assert np.isclose(locs[:, 0].min(), -w, atol=1e-6)
     assert np.isclose(locs[:, 0].max(), w, atol=1e-6)
     # the part lies below the grasp point's finger tips and rests on z = bottom
-    assert np.isclose(m.bounds[0, 2], s.bottom, atol=1e-9)
+    assert np.isclose(m.bounds[0, 2], s.lowest, atol=1e-9)
 
 
 def test_locating_hole_radius():

@@ -68,10 +68,12 @@ class FlangedPart:
     boss_h : float, boss height above the flange top
     pad_h : float, pad contact height centred on z = 0
     finger_gap : float, clearance between finger tip and flange top at the canonical grasp
-    pin_x : float, locating holes at (+-pin_x, 0)
-    hole_r : float, locating hole radius; hole_chamfer : float, 45 degree entry chamfer
+    pin_x : float, the anti-rotation hole at (+pin_x, 0) (a clearance hole mirrors it at -pin_x)
+    hole_r : float, anti-rotation hole radius; hole_chamfer : float, 45 degree entry chamfer
     bolt_holes : tuple of (x, y, r)
     bore_r : float, central bore radius (blind from below: the marker sits on the boss top)
+    spigot_r, spigot_len, spigot_chamfer : float, the locating spigot (register) under the flange,
+        which enters the bore of the motor block
     """
 
     name: str
@@ -90,6 +92,9 @@ class FlangedPart:
     bolt_holes: tuple = field(default_factory=tuple)
     bore_r: float = 0.0
     ribs: bool = False
+    spigot_r: float = 0.0
+    spigot_len: float = 0.0
+    spigot_chamfer: float = 0.0
 
     @property
     def flange_top(self) -> float:
@@ -98,8 +103,13 @@ class FlangedPart:
 
     @property
     def bottom(self) -> float:
-        """z of the part's underside, the installation face (m)."""
+        """z of the flange underside, the face that seats on the fixture (m)."""
         return self.flange_top - self.flange_t
+
+    @property
+    def lowest(self) -> float:
+        """z of the lowest point of the part, the spigot's end (m)."""
+        return self.bottom - self.spigot_len
 
     @property
     def top(self) -> float:
@@ -121,6 +131,10 @@ class PlatePart:
         return -0.5 * self.size[2]
 
     @property
+    def lowest(self) -> float:
+        return -0.5 * self.size[2]
+
+    @property
     def top(self) -> float:
         return 0.5 * self.size[2]
 
@@ -131,20 +145,20 @@ _SPECS = {
         boss_r=0.030, boss_w=0.022, boss_h=0.026, pad_h=0.012, finger_gap=0.0008,
         pin_x=0.042, hole_r=0.0042, hole_chamfer=0.0006,
         bolt_holes=tuple((sx * 0.042, sy * 0.028, 0.0033) for sx in (-1, 1) for sy in (-1, 1)),
-        bore_r=0.012),
+        bore_r=0.012, spigot_r=0.020, spigot_len=0.008, spigot_chamfer=0.0010),
     "motor_frame": FlangedPart(
         name="motor_frame", flange="rect", flange_size=(0.150, 0.104), flange_t=0.012, corner_r=0.008,
         boss_r=0.040, boss_w=0.030, boss_h=0.034, pad_h=0.016, finger_gap=0.0016,
         pin_x=0.060, hole_r=0.00525, hole_chamfer=0.0015,
         bolt_holes=tuple((sx * 0.060, sy * 0.038, 0.0045) for sx in (-1, 1) for sy in (-1, 1)),
-        bore_r=0.022, ribs=True),
+        bore_r=0.022, ribs=True, spigot_r=0.030, spigot_len=0.010, spigot_chamfer=0.0012),
     "motor_cap_2": FlangedPart(
         name="motor_cap_2", flange="disc", flange_size=(0.120, 0.120), flange_t=0.010, corner_r=0.0,
         boss_r=0.034, boss_w=0.025, boss_h=0.028, pad_h=0.014, finger_gap=0.0016,
         pin_x=0.047, hole_r=0.0043, hole_chamfer=0.0020,
         bolt_holes=tuple((0.050 * np.cos(a), 0.050 * np.sin(a), 0.0033)
                          for a in np.deg2rad([45, 135, 225, 315, 90, 270])),
-        bore_r=0.014),
+        bore_r=0.014, spigot_r=0.024, spigot_len=0.010, spigot_chamfer=0.0012),
     "faceplate": PlatePart(
         name="faceplate", size=(0.100, 0.150, 0.010),
         holes=((0.0, 0.035, 0.0080), (0.0, -0.045, 0.0050), (0.030, 0.000, 0.0050), (-0.030, 0.000, 0.0050)),
@@ -181,6 +195,8 @@ def _flanged_solid(s: FlangedPart):
     else:
         solid = _rounded_rect(s.flange_size[0], s.flange_size[1], s.corner_r, fb, ft)
     boss = chamfered_cylinder(s.boss_r, ft - 1e-4, s.top, 0.0015)
+    if s.spigot_len > 0:
+        solid = solid + chamfered_cylinder(s.spigot_r, s.lowest, fb + 1e-4, s.spigot_chamfer, top=False)
     flats = box((2 * s.boss_w, 2 * s.boss_r + 0.002, s.boss_h + 0.002), (0, 0, ft + 0.5 * s.boss_h))
     solid = solid + (boss ^ flats)
     if s.ribs:  # stiffening ribs from boss to flange corners along y
@@ -190,20 +206,21 @@ def _flanged_solid(s: FlangedPart):
             rib = box((0.008, abs(y1 - y0), 0.012), (0, 0.5 * (y0 + y1), ft + 0.006))
             solid = solid + rib
     cut = None
-    for sx in (-1, 1):  # locating holes with their entry chamfer on the underside
-        h = cylinder(s.hole_r, fb - 1e-3, ft + 1e-3, (sx * s.pin_x, 0.0))
+    for sx in (-1, 1):  # anti-rotation hole (+x) and its clearance twin (-x), chamfered underneath
+        r = s.hole_r if sx > 0 else s.hole_r + 0.001
+        h = cylinder(r, fb - 1e-3, ft + 1e-3, (sx * s.pin_x, 0.0))
         c = s.hole_chamfer
         if c > 0:
             from manifold3d import Manifold
 
-            cone = Manifold.cylinder(c + 1e-3, s.hole_r + c + 1e-3, s.hole_r, 128).translate(
+            cone = Manifold.cylinder(c + 1e-3, r + c + 1e-3, r, 128).translate(
                 (sx * s.pin_x, 0.0, fb - 1e-3))
             h = h + cone
         cut = h if cut is None else cut + h
     for x, y, r in s.bolt_holes:
         cut = cut + cylinder(r, fb - 1e-3, ft + 1e-3, (x, y))
     if s.bore_r > 0:  # blind bore from below, 4 mm wall left under the marker
-        cut = cut + cylinder(s.bore_r, fb - 1e-3, s.top - 0.004)
+        cut = cut + cylinder(s.bore_r, s.lowest - 1e-3, s.top - 0.004)
     return solid - cut
 
 

@@ -1,0 +1,117 @@
+"""A Schunk PGN-100-like parallel gripper with rubber-padded custom fingers per part.
+
+The paper's cell (Sec. 4.2) used a pneumatic Schunk PGN-100 configured for a
+grip force of about 600 N, with custom 3-D printed fingers plated with rubber.
+Here: a housing, two jaws with 10 mm stroke each (PGN-plus 100: 10 mm per jaw),
+synchronised (the wedge-hook drive moves both jaws together), and one finger
+design per part.
+
+Frames: the gripper's *effector* frame is on the flange where the gripper
+mounts to the arm, with the axes of the grasp frame (x = closing axis, z up,
+away from the fingers); the TCP (the canonical grasp point between the pads)
+is at ``(0, 0, -tcp_offset)`` in it. All lengths are metres.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .catalog import FlangedPart, part_spec
+from .collision import ConvexPiece
+from .shapes import convex_prism
+
+__all__ = ["GripperSpec", "FingerSpec", "PGN100", "finger_spec", "housing_pieces", "finger_pieces"]
+
+
+@dataclass(frozen=True)
+class GripperSpec:
+    """Housing (3,) extent, jaw stroke per jaw, grip force (N, sum of both jaws) and closing speed (m/s)."""
+
+    housing: tuple = (0.100, 0.062, 0.070)
+    stroke: float = 0.010
+    grip_force: float = 600.0
+    closing_speed: float = 0.04
+    mass: float = 1.3
+
+
+PGN100 = GripperSpec()
+
+
+@dataclass(frozen=True)
+class FingerSpec:
+    """One part's custom finger.
+
+    w : half distance between the part's gripped faces (m)
+    margin : per-jaw clearance to the part when open (m); the jaw has ``stroke`` of travel
+    pad : "dome" (a rubber dome: one point contact, the part can swing about the line
+        through the two pads) or "flat" (a rubber plate over the finger face)
+    pad_r : dome radius, or half height of a flat pad (m); pad_w : pad width along y (m)
+    tip : finger tip below the TCP (m), so the tip is ``finger_gap`` above the flange top
+    length : finger length from the housing's underside to the tip (m)
+    thickness : finger thickness along x (m); width : along y (m)
+    """
+
+    w: float
+    margin: float
+    pad: str
+    pad_r: float
+    pad_w: float
+    tip: float
+    length: float
+    thickness: float = 0.010
+    width: float = 0.022
+    protrusion: float = 0.002
+
+
+_MARGIN = {"motor_cap_1": 0.0092, "motor_frame": 0.0064, "motor_cap_2": 0.0092, "faceplate": 0.0088}
+
+
+def finger_spec(name: str) -> FingerSpec:
+    """The finger designed for part ``name``."""
+    s = part_spec(name)
+    if isinstance(s, FlangedPart):
+        above = s.top + 0.012  # housing underside 12 mm above the boss top
+        tip = 0.5 * s.pad_h
+        return FingerSpec(w=s.boss_w, margin=_MARGIN[name], pad="dome", pad_r=0.5 * s.pad_h, pad_w=0.016,
+                          tip=tip, length=above + tip)
+    above = s.top + 0.020
+    tip = 0.018  # fingers reach below the plate, which sits on a narrower pedestal
+    return FingerSpec(w=0.5 * s.size[0], margin=_MARGIN[name], pad="flat", pad_r=0.010, pad_w=0.030,
+                      tip=tip, length=above + tip)
+
+
+def tcp_offset(name: str, gripper: GripperSpec = PGN100) -> float:
+    """Distance from the effector flange down to the TCP (m) for part ``name``'s fingers."""
+    f = finger_spec(name)
+    return f.length - f.tip + gripper.housing[2]
+
+
+def housing_pieces(name: str, gripper: GripperSpec = PGN100) -> list[ConvexPiece]:
+    """The housing as one box, in the effector frame."""
+    hx, hy, hz = gripper.housing
+    return [ConvexPiece(convex_prism([[-hx / 2, -hy / 2], [hx / 2, -hy / 2], [hx / 2, hy / 2], [-hx / 2, hy / 2]],
+                                     -hz, 0.0), "housing")]
+
+
+def finger_pieces(name: str) -> tuple[list[ConvexPiece], dict]:
+    """The left finger (at -x, closing towards +x) in the TCP frame, jaw open.
+
+    Returns
+    -------
+    pieces : list of ConvexPiece (the finger body)
+    pad : dict with the pad's primitive: ``{"type": "sphere"|"box", "pos": (3,), "size": (...)}``
+        (the right finger is the mirror image x -> -x)
+    """
+    f = finger_spec(name)
+    face = -(f.w + f.margin + f.protrusion)      # inner face of the finger
+    x0, x1 = face - f.thickness, face
+    z0, z1 = -f.tip, -f.tip + f.length
+    y = 0.5 * f.width
+    body = ConvexPiece(convex_prism([[x0, -y], [x1, -y], [x1, y], [x0, y]], z0, z1), "finger")
+    if f.pad == "dome":
+        pad = {"type": "sphere", "pos": (face + f.protrusion - f.pad_r, 0.0, 0.0), "size": (f.pad_r,)}
+    else:
+        pad = {"type": "box", "pos": (face + 0.5 * f.protrusion, 0.0, 0.0),
+               "size": (0.5 * f.protrusion, 0.5 * f.pad_w, f.pad_r)}
+    return [body], pad

@@ -1,0 +1,388 @@
+"""A MuJoCo cell that runs one task and implements ``taskpose.sampling.setup.Setup``.
+
+The robot program (paper Sec. 4: close, lift, carry, descend, release) is a
+fixed sequence of waypoints; only the grasp waypoint moves, to the commanded
+``T_world_grasp_cmd``. The arm is a mocap body the gripper is welded to (a
+stiff position-controlled arm); the jaws are force driven with a ramp to the
+full grip force (pneumatic PGN-100, about 600 N), synchronised by an equality
+constraint. The wrist force is the tared reading of a force sensor between the
+arm's flange and the gripper (what a wrist F/T sensor measures); each stage
+reports its maximum norm.
+
+DetectMarker and the installed pose come from the wrist camera: the cell
+renders the scene (``MUJOCO_GL=egl``), adds sensor noise and detects the ArUco
+marker with ``taskpose.sampling.marker``, averaging a few frames.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import se3
+from ..parts import part_spec
+from ..parts.catalog import FlangedPart
+from ..parts.fixtures import CONTAINER, installed_offset
+from ..parts.gripper import PGN100, finger_spec, tcp_offset
+from ..sampling.setup import Check, SetupFault, StageOutcome
+from ..tasks import Task
+from .model import cell_layout, compile_model
+
+__all__ = ["MujocoCell", "CellOptions", "VERSION"]
+
+VERSION = "1"
+
+
+def _trans(x=0.0, y=0.0, z=0.0):
+    T = np.eye(4)
+    T[:3, 3] = (x, y, z)
+    return T
+
+
+def _quat_from_R(R):
+    import mujoco
+
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).ravel())
+    return q
+
+
+def _min_jerk(n):
+    s = (np.arange(1, n + 1)) / n
+    return 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
+
+
+def _slerp(q0, q1, s):
+    q0 = q0 / np.linalg.norm(q0)
+    q1 = q1 / np.linalg.norm(q1)
+    dot = float(q0 @ q1)
+    if dot < 0:
+        q1, dot = -q1, -dot
+    if dot > 0.9995:
+        out = q0[None] + s[:, None] * (q1 - q0)[None]
+    else:
+        th = math.acos(dot)
+        out = (np.sin((1 - s) * th)[:, None] * q0 + np.sin(s * th)[:, None] * q1) / math.sin(th)
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
+class CellOptions:
+    """Tunable settings of a cell (the task file holds τ, f_max; these are the cell's own).
+
+    release_height : m, part's underside above its seat when the jaws open (tasks 1-3)
+    drop_height : m, plate above the container floor when the jaws open (task 4)
+    start_jitter : (3,) m, m, rad: half ranges of the start placement in x, y, yaw
+    frames : camera frames averaged by DetectMarker; pixel_noise : grey levels (std)
+    """
+
+    def __init__(self, *, release_height=0.004, drop_height=0.07, start_jitter=(0.002, 0.001, np.deg2rad(2.0)),
+                 frames=3, pixel_noise=2.0, open_force=40.0, render=True):
+        self.release_height = release_height
+        self.drop_height = drop_height
+        self.start_jitter = np.asarray(start_jitter, dtype=np.float64)
+        self.frames = int(frames)
+        self.pixel_noise = float(pixel_noise)
+        self.open_force = float(open_force)
+        self.render = bool(render)
+
+
+class MujocoCell:
+    """The simulated cell of ``task`` (a ``taskpose.tasks.Task``); see the module docstring.
+
+    Parameters
+    ----------
+    task : Task
+    options : CellOptions or None
+    """
+
+    name = "mujoco"
+    version = VERSION
+
+    def __init__(self, task: Task, options: CellOptions | None = None, **kwargs):
+        import mujoco
+
+        self._mj = mujoco
+        self.task = task
+        self.part = task.part
+        self.options = options or CellOptions(**kwargs)
+        self.layout = cell_layout(self.part)
+        self.spec = part_spec(self.part)
+        self.finger = finger_spec(self.part)
+        self.model = compile_model(self.part)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self._ids = {
+            "part": mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "part"),
+            "hand": mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "hand"),
+            "target": mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "target"),
+            "ft": mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "ft"),
+            "cam": mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "wrist_cam"),
+        }
+        self._qadr_part = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "part_free")]
+        self._qadr_wrist = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "wrist_free")]
+        self._vadr_part = m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "part_free")]
+        self._qadr_jaw = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "jaw_l")]
+        self.T_effector_tcp = _trans(z=-tcp_offset(self.part))
+        # hand-eye: the camera's pose in the effector (hand) frame, OpenCV axes (z forward, y down)
+        T_e_cam = np.eye(4)
+        T_e_cam[:3, :3] = _R_from_quat(m.cam_quat[self._ids["cam"]])
+        T_e_cam[:3, 3] = m.cam_pos[self._ids["cam"]]
+        self.hand_eye = T_e_cam @ np.diag([1.0, -1.0, -1.0, 1.0])
+        self.T_world_target = _trans(*self.layout.target)
+        self.T_model_marker = _trans(z=self.spec.top + 0.0002)
+        self.install_goal = installed_offset(self.part) if isinstance(self.spec, FlangedPart) else np.eye(4)
+        from ..sampling.marker import MarkerSpec, camera_matrix
+
+        self.marker = MarkerSpec(marker_id=self.layout.marker_id, size=self.layout.marker_size)
+        w, h = self.layout.image
+        self.K = camera_matrix(w, h, self.layout.fovy)
+        self._renderer = None
+        self._rng = np.random.default_rng(0)
+        self._grasped = False
+        self._T_world_part_start = np.eye(4)
+        self._tare = np.zeros(3)
+        self.trace = None  # set to a list to record (time, |F|) for debugging
+
+    # ------------------------------------------------------------------ geometry helpers
+    def part_pose(self) -> np.ndarray:
+        """True ``T_world_model`` of the part (4, 4)."""
+        d, i = self.data, self._ids["part"]
+        T = np.eye(4)
+        T[:3, :3] = d.xmat[i].reshape(3, 3)
+        T[:3, 3] = d.xpos[i]
+        return T
+
+    def effector_pose(self) -> np.ndarray:
+        d, i = self.data, self._ids["hand"]
+        T = np.eye(4)
+        T[:3, :3] = d.xmat[i].reshape(3, 3)
+        T[:3, 3] = d.xpos[i]
+        return T
+
+    def _start_pose(self, jitter):
+        s = self.spec
+        T = _trans(*self.layout.stand) @ _trans(z=-s.bottom)
+        T = T @ _trans(jitter[0], jitter[1], 0.0)
+        c, sn = math.cos(jitter[2]), math.sin(jitter[2])
+        R = np.eye(4)
+        R[:2, :2] = [[c, -sn], [sn, c]]
+        return T @ R
+
+    def _observation_effector(self, T_world_model_nominal):
+        """Effector pose with the camera straight above the marker at the viewing distance."""
+        m_w = (T_world_model_nominal @ self.T_model_marker)[:3, 3]
+        T_e_cam = self.hand_eye
+        cam_off = T_e_cam[:3, 3]
+        p = m_w - cam_off + np.array([0.0, 0.0, self.layout.camera_distance])
+        return _trans(*p)
+
+    def _set_mocap(self, T):
+        self.data.mocap_pos[0] = T[:3, 3]
+        self.data.mocap_quat[0] = _quat_from_R(T[:3, :3])
+
+    # ------------------------------------------------------------------ Setup protocol
+    def reset(self, rng) -> None:
+        mj, m, d = self._mj, self.model, self.data
+        self._rng = np.random.default_rng(rng)
+        mj.mj_resetData(m, d)
+        j = self._rng.uniform(-1.0, 1.0, 3) * self.options.start_jitter
+        T_part = self._start_pose(j)
+        self._T_world_part_start = T_part
+        q = self._qadr_part
+        d.qpos[q:q + 3] = T_part[:3, 3]
+        d.qpos[q + 3:q + 7] = _quat_from_R(T_part[:3, :3])
+        T_obs = self._observation_effector(self._start_pose(np.zeros(3)))
+        w = self._qadr_wrist
+        d.qpos[w:w + 3] = T_obs[:3, 3]
+        d.qpos[w + 3:w + 7] = [1.0, 0.0, 0.0, 0.0]
+        self._set_mocap(T_obs)
+        d.ctrl[:] = -self.options.open_force
+        mj.mj_forward(m, d)
+        self._hold(0.05)
+        self._tare = self._force_world()
+        self._grasped = False
+
+    def teach_canonical_grasp(self) -> np.ndarray:
+        return self.part_pose() @ np.asarray(self.task.T_model_grasp, dtype=np.float64)
+
+    def detect_marker(self):
+        if not self.options.render:  # exact marker pose (tests of the transform chain)
+            T_world_marker = self.part_pose() @ self.T_model_marker
+            return se3.invert(self.effector_pose() @ self.hand_eye) @ T_world_marker
+        return self._detect()
+
+    def forward_kinematics(self) -> np.ndarray:
+        return self.effector_pose()
+
+    def grasp_object(self, T_world_grasp_cmd) -> StageOutcome:
+        T_cmd = np.asarray(T_world_grasp_cmd, dtype=np.float64) @ se3.invert(
+            np.asarray(self.task.T_model_grasp, dtype=np.float64))
+        T_e = T_cmd @ se3.invert(self.T_effector_tcp)
+        pre = _trans(z=0.04) @ T_e
+        peak = 0.0
+        peak = max(peak, self._move(pre, 0.25))
+        peak = max(peak, self._move(T_e, 0.20))
+        peak = max(peak, self._grip(close=True, duration=0.05, hold=0.28))
+        lift = _trans(z=0.05) @ T_e
+        peak = max(peak, self._move(lift, 0.20))
+        self._grasped = self._holding()
+        return StageOutcome(forces={"grasp": peak}, dropped=not self._grasped)
+
+    def successful_grasp(self) -> Check:
+        if not self._grasped:
+            return Check(False, "dropped")
+        lifted = self.part_pose()[2, 3] - self._T_world_part_start[2, 3]
+        if lifted < 0.02:
+            return Check(False, "marker_on_table")
+        return Check(True)
+
+    def _install_tcp(self):
+        if isinstance(self.spec, FlangedPart):
+            T_world_model = self.T_world_target @ self.install_goal
+            return _trans(z=self.options.release_height) @ T_world_model
+        return self.T_world_target @ _trans(z=self.options.drop_height - self.spec.bottom)
+
+    def install_object(self) -> StageOutcome:
+        T_release = self._install_tcp() @ se3.invert(self.T_effector_tcp)
+        above = _trans(z=0.05) @ T_release
+        carry = self._move(above, 0.40)
+        dropped = not self._holding()
+        install = self._move(T_release, 0.30)
+        install = max(install, self._grip(close=False, duration=0.05, hold=0.15))
+        install = max(install, self._move(above, 0.15))
+        target_nominal = self.T_world_target @ self.install_goal if isinstance(self.spec, FlangedPart) else \
+            self.T_world_target @ _trans(z=-self.spec.bottom)
+        install = max(install, self._move(self._observation_effector(target_nominal), 0.20, settle=0.05))
+        return StageOutcome(forces={"carry": carry, "install": install}, dropped=dropped)
+
+    def installed_pose(self):
+        if not self.options.render:
+            T_world_model = self.part_pose()
+        else:
+            T_s_m = self._detect()
+            if T_s_m is None:
+                return None
+            T_world_model = self.effector_pose() @ self.hand_eye @ T_s_m @ se3.invert(self.T_model_marker)
+        return se3.invert(self.T_world_target) @ T_world_model
+
+    def part_in_container(self):
+        """The plate's corners all inside the container's inner volume, and the plate at rest."""
+        T = se3.invert(self.T_world_target) @ self.part_pose()
+        sx, sy, sz = self.spec.size
+        corners = np.array([[x, y, z, 1.0] for x in (-sx / 2, sx / 2) for y in (-sy / 2, sy / 2)
+                            for z in (-sz / 2, sz / 2)])
+        p = (T @ corners.T).T[:, :3]
+        ix, iy = CONTAINER.inner
+        inside = (np.abs(p[:, 0]) <= ix / 2 + 1e-4).all() and (np.abs(p[:, 1]) <= iy / 2 + 1e-4).all() \
+            and (p[:, 2] >= -1e-3).all() and (p[:, 2] <= CONTAINER.height).all()
+        v = self.data.qvel[self._vadr_part:self._vadr_part + 6]
+        return bool(inside and np.linalg.norm(v[:3]) < 0.02)
+
+    def move_object_to_start(self) -> None:
+        """The next ``reset`` puts the part back on the stand (MoveObjectToStart)."""
+
+    # ------------------------------------------------------------------ physics
+    def _force_world(self):
+        d = self.data
+        R = d.site_xmat[self._ids["ft"]].reshape(3, 3)
+        return R @ d.sensordata[:3]
+
+    def _check_state(self):
+        d = self.data
+        if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()) or np.abs(d.qvel).max() > 1e3:
+            raise SetupFault("nan_state")
+
+    def _run(self, pos, quat, ctrl):
+        """Step with per-step mocap targets and jaw forces; return the peak tared |F| (N)."""
+        mj, m, d = self._mj, self.model, self.data
+        n = len(pos)
+        f = np.empty((n, 3))
+        R = np.empty((n, 9))
+        sid = self._ids["ft"]
+        for k in range(n):
+            d.mocap_pos[0] = pos[k]
+            d.mocap_quat[0] = quat[k]
+            d.ctrl[0] = ctrl[k]
+            d.ctrl[1] = ctrl[k]
+            mj.mj_step(m, d)
+            f[k] = d.sensordata[:3]
+            R[k] = d.site_xmat[sid]
+        self._check_state()
+        if not np.isfinite(f).all():
+            raise SetupFault("nan_state")
+        fw = np.einsum("kij,kj->ki", R.reshape(n, 3, 3), f) - self._tare
+        mag = np.linalg.norm(fw, axis=1)
+        if self.trace is not None:
+            self.trace.extend(zip((d.time - (n - 1 - np.arange(n)) * m.opt.timestep).tolist(), mag.tolist()))
+        return float(mag.max()) if n else 0.0
+
+    def _move(self, T_target, duration, settle=0.0):
+        d = self.data
+        n = max(1, int(round(duration / self.model.opt.timestep)))
+        p0 = d.mocap_pos[0].copy()
+        q0 = d.mocap_quat[0].copy()
+        q1 = _quat_from_R(T_target[:3, :3])
+        s = _min_jerk(n)
+        pos = p0[None] + s[:, None] * (T_target[:3, 3] - p0)[None]
+        quat = _slerp(q0, q1, s)
+        ctrl = np.full(n, d.ctrl[0])
+        peak = self._run(pos, quat, ctrl)
+        if settle > 0:
+            peak = max(peak, self._hold(settle))
+        return peak
+
+    def _hold(self, duration):
+        d = self.data
+        n = max(1, int(round(duration / self.model.opt.timestep)))
+        return self._run(np.repeat(d.mocap_pos[:1], n, 0), np.repeat(d.mocap_quat[:1], n, 0), np.full(n, d.ctrl[0]))
+
+    def _grip(self, close, duration, hold):
+        """Ramp the jaw force (each jaw half the grip force) to closed or open, then hold."""
+        d = self.data
+        n = max(1, int(round(duration / self.model.opt.timestep)))
+        c0 = d.ctrl[0]
+        c1 = 0.5 * PGN100.grip_force if close else -self.options.open_force
+        ctrl = c0 + (c1 - c0) * np.arange(1, n + 1) / n
+        peak = self._run(np.repeat(d.mocap_pos[:1], n, 0), np.repeat(d.mocap_quat[:1], n, 0), ctrl)
+        return max(peak, self._hold(hold))
+
+    def _holding(self) -> bool:
+        """Jaw position says a part is between the pads (the jaws did not close past its faces)."""
+        q = self.data.qpos[self._qadr_jaw]
+        return bool(q < self.finger.margin + 0.001)
+
+    # ------------------------------------------------------------------ camera
+    def render(self):
+        """RGB (H, W, 3) uint8 image of the wrist camera."""
+        if self._renderer is None:
+            w, h = self.layout.image
+            self._renderer = self._mj.Renderer(self.model, height=h, width=w)
+            self._scene_option = self._mj.MjvOption()
+            self._scene_option.geomgroup[:] = [1, 0, 0, 0, 0, 0]
+            self._scene_option.sitegroup[:] = [0, 0, 0, 0, 0, 0]
+        self._renderer.update_scene(self.data, camera=self._ids["cam"], scene_option=self._scene_option)
+        return self._renderer.render()
+
+    def _detect(self):
+        from ..sampling.marker import detect_marker_pose
+
+        img = self.render().astype(np.float64)
+        frames = []
+        for _ in range(self.options.frames):
+            noisy = img + self._rng.normal(0.0, self.options.pixel_noise, img.shape) if self.options.pixel_noise \
+                else img
+            frames.append(np.clip(np.rint(noisy), 0, 255).astype(np.uint8))
+        return detect_marker_pose(frames, self.K, self.marker, min_frames=max(1, self.options.frames - 1))
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def _R_from_quat(q):
+    import mujoco
+
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, np.asarray(q, dtype=np.float64))
+    return R.reshape(3, 3)

@@ -1,0 +1,318 @@
+"""The MuJoCo model of a task's cell, built from ``taskpose.parts`` (one source of geometry).
+
+The cell: a table; the start stand with the part on it; the motor block the
+part installs on (tasks 1-3) or the container (task 4); a gripper on a
+position-controlled arm (a mocap body the gripper is welded to, stiff like a
+UR5 under position control), whose jaws are force-driven and synchronised
+(pneumatic PGN-100); a wrist force sensor; a wrist camera; an ArUco marker
+textured on the part's top face.
+
+Physics settings follow the measurements in DESIGN.md (simulation notes):
+1 ms steps, ``implicitfast``, Newton, elliptic cones, impratio 1, 10 noslip
+iterations, stiff contacts. Friction is Coulomb with noslip, so a part grasped
+off stays off (no creep into alignment), which is what the rubber pads do.
+Collision geometry is convex pieces exact at holes and pins
+(``taskpose.parts.collision``); every visual geom is in group 0, collision
+geoms in group 3 (not rendered).
+"""
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from ..parts import part_color, part_mass, part_mesh, part_spec
+from ..parts.catalog import FlangedPart
+from ..parts.collision import ConvexPiece, part_collision
+from ..parts.fixtures import CONTAINER, container, motor_block, start_stand
+from ..parts.gripper import PGN100, finger_pieces, finger_spec, housing_pieces, tcp_offset
+
+__all__ = ["CellLayout", "cell_layout", "build_xml", "compile_model", "MARKER_TEXTURE_PIXELS"]
+
+MARKER_TEXTURE_PIXELS = 256
+
+# Contact settings (DESIGN.md: stiff, penetration 0.02-0.1 mm at 20-160 N)
+_SOLREF_HARD = "0.002 1"
+_SOLIMP_HARD = "0.95 0.99 0.0002 0.5 2"
+_SOLREF_PAD = "0.002 1"
+_SOLIMP_PAD = "0.99 0.999 0.0002 0.5 2"
+# Rubber dome pads: Coulomb friction 1.0; a small torsional friction (patch radius ~0.2 mm)
+# holds the part against inertia but lets contacts swing it about the pad axis.
+_PAD_FRICTION = "1.0 0.0002 0.0001"
+
+
+@dataclass(frozen=True)
+class CellLayout:
+    """Where things are in the world frame of a cell (metres).
+
+    stand : (3,) position of the start stand's frame (rail tops, centred)
+    target : (3,) position of the installation target frame (block top / container floor)
+    camera_offset : (3,) camera position in the effector frame
+    camera_tilt : float, rad, camera tilt about the effector's x axis (towards the marker)
+    camera_distance : float, m, marker-to-camera distance at the observation waypoints
+    image : (width, height) pixels; fovy : degrees
+    marker_size : float, m, black square side of the part's ArUco marker
+    """
+
+    stand: tuple
+    target: tuple
+    camera_offset: tuple = (0.0, -0.070, -0.030)
+    camera_tilt: float = 0.0
+    camera_distance: float = 0.17
+    image: tuple = (480, 480)
+    fovy: float = 22.0
+    marker_size: float = 0.028
+    marker_id: int = 7
+    start_height: float = 0.0
+
+
+def cell_layout(part: str) -> CellLayout:
+    """The layout of the cell of ``part``'s task."""
+    s = part_spec(part)
+    if isinstance(s, FlangedPart):
+        stand_h = s.spigot_len + 0.02
+        marker = {"motor_cap_1": 0.028, "motor_frame": 0.036, "motor_cap_2": 0.030}[part]
+        return CellLayout(stand=(0.40, 0.0, stand_h), target=(0.40, 0.30, 0.06), marker_size=marker)
+    return CellLayout(stand=(0.40, 0.0, 0.024), target=(0.40, 0.30, CONTAINER.floor), marker_size=0.045)
+
+
+def _fmt(v):
+    return " ".join(f"{float(x):.9g}" for x in np.ravel(v))
+
+
+def _mesh_asset(name, vertices):
+    return f'<mesh name="{name}" vertex="{_fmt(vertices)}"/>'
+
+
+# Collision bits: which convex pieces may touch (contact pairs are the cost of a step).
+ENV, PIN, BORE, GRIP = 1, 2, 4, 8
+_BITS = {  # role -> (contype, conaffinity)
+    "foot": (ENV, ENV), "flange": (0, PIN | GRIP), "flange_hole": (0, PIN | GRIP), "boss": (0, GRIP),
+    "spigot": (0, ENV | BORE), "plate": (ENV, ENV | GRIP),
+    "block": (ENV, ENV), "rail": (ENV, ENV), "pedestal": (ENV, ENV), "floor": (ENV, ENV), "wall": (ENV, ENV),
+    "pin": (PIN, 0), "bore": (BORE, 0), "finger": (GRIP, ENV), "housing": (GRIP, ENV), "pad": (GRIP, ENV),
+}
+
+
+_FOOT_R = 0.002
+
+
+def _feet(s):
+    """Seat contacts of a flange: four small spheres inside its underside corners.
+
+    A flat flange on a flat block touches at its supports; four spheres give
+    the same seat (and the same pose) at a fraction of the contact pairs of the
+    full flange pieces, which only meet the pin and the fingers.
+    """
+    if not isinstance(s, FlangedPart):
+        return []
+    sx, sy = s.flange_size
+    if s.flange == "disc":
+        sx = sy = s.flange_size[0] / np.sqrt(2.0)
+    ex, ey = 0.5 * sx - 0.006, 0.5 * sy - 0.006
+    z = s.bottom + _FOOT_R
+    return [(x, y, z) for x in (-ex, ex) for y in (-ey, ey)]
+
+
+def _as_box(v):
+    """(center, half sizes) if the vertices are exactly the corners of an axis-aligned box, else None."""
+    if len(v) != 8:
+        return None
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    d = np.abs(v[:, None, :] - corners[None]).max(axis=2)
+    if not (d.min(axis=1) < 1e-12).all():
+        return None
+    return 0.5 * (lo + hi), 0.5 * (hi - lo)
+
+
+def _pieces_xml(prefix, pieces, assets, geom_attrs, rgba=None, reuse=None, visual=False):
+    """Geoms of convex pieces (boxes as primitives); ``reuse``: visual copies of declared meshes."""
+    out = []
+    for k, p in enumerate(pieces):
+        mname = f"{reuse or prefix}_{k}"
+        bits = "" if visual else 'contype="{}" conaffinity="{}" '.format(*_BITS[p.role])
+        vis = f' rgba="{_fmt(rgba)}"' if rgba is not None else ""
+        gname = "" if reuse else f'name="{mname}" '
+        box = _as_box(p.vertices)
+        if box is not None:
+            out.append(f'<geom {gname}type="box" pos="{_fmt(box[0])}" size="{_fmt(box[1])}" {bits}{geom_attrs}{vis}/>')
+            continue
+        if reuse is None:
+            assets.append(_mesh_asset(mname, p.vertices))
+        out.append(f'<geom {gname}type="mesh" mesh="{mname}" {bits}{geom_attrs}{vis}/>')
+    return out
+
+
+def _stl_bytes(mesh) -> bytes:
+    buf = io.BytesIO()
+    mesh.export(buf, file_type="stl")
+    return buf.getvalue()
+
+
+def build_xml(part: str, layout: CellLayout | None = None) -> tuple[str, dict]:
+    """MJCF text of the cell for ``part`` and its asset files (name -> bytes)."""
+    import cv2
+
+    from ..sampling.marker import MarkerSpec, marker_image, texture_side
+
+    layout = layout or cell_layout(part)
+    s = part_spec(part)
+    f = finger_spec(part)
+    files = {}
+    assets = []
+    col = 'group="3"'
+    vis = 'group="0" contype="0" conaffinity="0"'
+
+    # marker texture (with its white quiet zone)
+    spec = MarkerSpec(marker_id=layout.marker_id, size=layout.marker_size)
+    img = marker_image(spec, pixels=MARKER_TEXTURE_PIXELS)
+    ok, png = cv2.imencode(".png", np.dstack([img] * 3))
+    files["marker.png"] = png.tobytes()
+    assets.append('<texture name="marker" type="2d" file="marker.png"/>')
+    assets.append('<material name="marker" texture="marker" texrepeat="1 1" specular="0" shininess="0" '
+                  'reflectance="0"/>')
+    files["part.stl"] = _stl_bytes(part_mesh(part))
+    assets.append('<mesh name="part_visual" file="part.stl"/>')
+    color = np.append(part_color(part) / 255.0, 1.0)
+
+    # --- part body
+    part_geoms = _pieces_xml("part", part_collision(part), assets,
+                             f'{col} solref="{_SOLREF_HARD}" solimp="{_SOLIMP_HARD}" friction="0.25 0.005 0.0001" '
+                             'density="0" priority="1"')
+    feet = _feet(s)
+    part_geoms += [f'<geom name="foot_{k}" type="sphere" size="{_FOOT_R}" pos="{_fmt(p)}" contype="{ENV}" '
+                   f'conaffinity="{ENV}" {col} solref="{_SOLREF_HARD}" solimp="{_SOLIMP_HARD}" '
+                   'friction="0.25 0.005 0.0001" density="0" priority="1"/>' for k, p in enumerate(feet)]
+    half_tex = 0.5 * texture_side(spec)
+    mass = part_mass(part)
+    mesh = part_mesh(part)
+    com = mesh.center_mass
+    inertia = mesh.moment_inertia * (mass / mesh.volume) / (1.0 if mesh.volume == 0 else 1.0)
+    inertia = mesh.moment_inertia / mesh.volume * mass
+    part_xml = [
+        '<body name="part" pos="0 0 0.5">',
+        '<freejoint name="part_free"/>',
+        f'<inertial pos="{_fmt(com)}" mass="{mass:.6g}" fullinertia="{_fmt(inertia[[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]])}"/>',
+        f'<geom name="part_visual" type="mesh" mesh="part_visual" {vis} rgba="{_fmt(color)}"/>',
+        f'<geom name="marker" type="box" size="{half_tex:.6g} {half_tex:.6g} 0.0001" pos="0 0 {s.top + 0.0001:.6g}" '
+        f'material="marker" {vis}/>',
+        f'<site name="part_marker" pos="0 0 {s.top + 0.0002:.6g}"/>',
+        *part_geoms,
+        '</body>',
+    ]
+
+    # --- fixtures
+    table_attr = f'{col} contype="{ENV}" conaffinity="{ENV}" solref="{_SOLREF_HARD}" solimp="{_SOLIMP_HARD}"'
+    fix_attr = f'{col} solref="{_SOLREF_HARD}" solimp="{_SOLIMP_HARD}" friction="0.25 0.005 0.0001"'
+    fix_rgba = (0.55, 0.57, 0.6, 1.0)
+    stand_xml = [f'<body name="stand" pos="{_fmt(layout.stand)}">',
+                 *_pieces_xml("stand", start_stand(part), assets, fix_attr),
+                 *_pieces_xml("stand_vis", start_stand(part), [], vis, rgba=(0.3, 0.3, 0.32, 1), reuse="stand", visual=True),
+                 '</body>']
+    if isinstance(s, FlangedPart):
+        target_pieces = motor_block(part)
+    else:
+        target_pieces = container()
+    target_xml = [f'<body name="target" pos="{_fmt(layout.target)}">',
+                  *_pieces_xml("target", target_pieces, assets, fix_attr),
+                  *_pieces_xml("target_vis", target_pieces, [], vis, rgba=fix_rgba, reuse="target", visual=True),
+                  '</body>']
+
+    # --- gripper: mocap arm, welded wrist, hand with force sensor, two jaws
+    L = tcp_offset(part)
+    hx, hy, hz = PGN100.housing
+    fingers, pad = finger_pieces(part)
+    g_attr = f'{col} solref="{_SOLREF_HARD}" solimp="{_SOLIMP_HARD}" friction="0.3 0.005 0.0001"'
+    pad_attr = (f'{col} solref="{_SOLREF_PAD}" solimp="{_SOLIMP_PAD}" friction="{_PAD_FRICTION}" condim="4" '
+                'priority="2"')
+
+    def finger_xml(side):
+        sign = 1.0 if side == "l" else -1.0
+        body = []
+        mirrored = [ConvexPiece(p.vertices * np.array([sign, 1.0, 1.0]), p.role) for p in fingers]
+        body += _pieces_xml(f"finger_{side}", mirrored, assets, f'{g_attr} density="2700"')
+        body += _pieces_xml(f"finger_{side}_vis", mirrored, assets, f'{vis} density="0"', rgba=(0.15, 0.15, 0.15, 1),
+                            reuse=f"finger_{side}", visual=True)
+        pos = np.array(pad["pos"]) * np.array([sign, 1.0, 1.0])
+        ptype = pad["type"]
+        body.append(f'<geom name="pad_{side}" type="{ptype}" pos="{_fmt(pos)}" size="{_fmt(pad["size"])}" '
+                    f'contype="{GRIP}" conaffinity="{ENV}" {pad_attr} density="1100"/>')
+        body.append(f'<geom type="{ptype}" pos="{_fmt(pos)}" size="{_fmt(pad["size"])}" {vis} '
+                    'rgba="0.1 0.1 0.1 1"/>')
+        axis = f"{sign:g} 0 0"
+        return [f'<body name="finger_{side}" pos="0 0 {-L:.6g}">',
+                f'<joint name="jaw_{side}" type="slide" axis="{axis}" range="0 {PGN100.stroke:.6g}" '
+                f'damping="{PGN100.grip_force / 2 / PGN100.closing_speed:.6g}" armature="0.5"/>',
+                *body, '</body>']
+
+    cam_quat = _quat_about_x(layout.camera_tilt)
+    gripper_xml = [
+        '<body name="arm" mocap="true" pos="0 0 0.5"/>',
+        '<body name="wrist" pos="0 0 0.5" gravcomp="1">',
+        '<freejoint name="wrist_free"/>',
+        '<inertial pos="0 0 0" mass="0.2" diaginertia="2e-4 2e-4 2e-4"/>',
+        '<body name="hand" gravcomp="1">',
+        f'<inertial pos="0 0 {-hz / 2:.6g}" mass="{PGN100.mass:.6g}" diaginertia="1.2e-3 1.5e-3 1.2e-3"/>',
+        '<site name="ft" pos="0 0 0"/>',
+        f'<site name="tcp" pos="0 0 {-L:.6g}"/>',
+        *_pieces_xml("housing", housing_pieces(part), assets, g_attr),
+        f'<geom type="box" size="{hx / 2:.6g} {hy / 2:.6g} {hz / 2:.6g}" pos="0 0 {-hz / 2:.6g}" {vis} '
+        'rgba="0.7 0.72 0.75 1"/>',
+        f'<camera name="wrist_cam" pos="{_fmt(layout.camera_offset)}" quat="{_fmt(cam_quat)}" '
+        f'fovy="{layout.fovy:.6g}"/>',
+        *finger_xml("l"), *finger_xml("r"),
+        '</body>', '</body>',
+    ]
+
+    w, h = layout.image
+    xml = f"""<mujoco model="taskpose_{part}">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="0.001" integrator="implicitfast" solver="Newton" cone="elliptic" impratio="1"
+          noslip_iterations="10" iterations="50" ls_iterations="20" tolerance="1e-9"/>
+  <size memory="20M"/>
+  <visual>
+    <global offwidth="{w}" offheight="{h}"/>
+    <quality shadowsize="0" offsamples="0"/>
+    <headlight ambient="0.45 0.45 0.45" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
+  </visual>
+  <asset>
+    {chr(10).join('    ' + a for a in assets)}
+  </asset>
+  <worldbody>
+    <geom name="table" type="plane" size="1 1 0.01" rgba="0.82 0.8 0.76 1" {table_attr}/>
+    {chr(10).join(stand_xml)}
+    {chr(10).join(target_xml)}
+    {chr(10).join(part_xml)}
+    {chr(10).join(gripper_xml)}
+  </worldbody>
+  <equality>
+    <weld name="arm_weld" body1="arm" body2="wrist" solref="0.004 1" solimp="0.99 0.999 0.001"/>
+    <joint name="jaw_sync" joint1="jaw_r" joint2="jaw_l" polycoef="0 1 0 0 0" solref="0.002 1"/>
+  </equality>
+  <actuator>
+    <motor name="jaw_l" joint="jaw_l" ctrlrange="-{PGN100.grip_force:.6g} {PGN100.grip_force:.6g}"/>
+    <motor name="jaw_r" joint="jaw_r" ctrlrange="-{PGN100.grip_force:.6g} {PGN100.grip_force:.6g}"/>
+  </actuator>
+  <sensor>
+    <force name="ft_force" site="ft"/>
+    <torque name="ft_torque" site="ft"/>
+  </sensor>
+</mujoco>
+"""
+    return xml, files
+
+
+def _quat_about_x(angle):
+    return np.array([np.cos(angle / 2), np.sin(angle / 2), 0.0, 0.0])
+
+
+@lru_cache(maxsize=None)
+def compile_model(part: str):
+    """The compiled ``mujoco.MjModel`` of ``part``'s cell (cached per process)."""
+    import mujoco
+
+    xml, files = build_xml(part)
+    return mujoco.MjModel.from_xml_string(xml, files)
