@@ -20,7 +20,7 @@ from ..errors import InputError
 from ..files import atomic_write
 from ..parallel import make_executor
 from ..tasks import AXES, Task, load_task
-from .log import open_log, run_metadata
+from .log import COLUMNS, format_row, run_metadata
 from .runner import Job, _cached_setup, _options_tuple, run_jobs, teach
 
 __all__ = ["clopper_pearson", "axis_grid", "ValidationResult", "validate", "write_validation", "plot_validation"]
@@ -204,12 +204,13 @@ def write_validation(result: ValidationResult, out_dir, task: Task, model=None, 
     with atomic_write(paths["summary"]) as fh:
         json.dump({"task": task.name, "summary": result.summary}, fh, indent=2)
         fh.write("\n")
-    if paths["attempts"].exists():
-        paths["attempts"].unlink()
     meta = run_metadata(task, setup_name, setup_version, seed, result.T_marker_grasp)
-    with open_log(paths["attempts"], meta) as log:
+    with atomic_write(paths["attempts"]) as fh:  # a finished run: one atomic write, same format as a log
+        for key, value in meta.items():
+            fh.write(f"# {key}: {value}\n")
+        fh.write(",".join(COLUMNS) + "\n")
         for a in result.attempts:
-            log.append(a)
+            fh.write(format_row(a))
     plot_validation(result, task, model, paths["png"], paths["pdf"])
     return paths
 
@@ -242,7 +243,8 @@ def plot_validation(result: ValidationResult, task: Task, model, *out_paths) -> 
         ax.set_title(f"{axis}: MAE {s['mae']:.2f}, inside {s['inside_share']:.0%}" if s else axis)
         ax.set_xlabel(f"{axis} ({unit})")
         ax.set_ylim(-0.05, 1.05)
-        ax.set_xlim(lo * scale, hi * scale)
+        margin = 0.04 * (hi - lo) * scale
+        ax.set_xlim(lo * scale - margin, hi * scale + margin)
         if k % 3 == 0:
             ax.set_ylabel("P(success)")
     axes.ravel()[0].legend(loc="lower left", fontsize=8)
