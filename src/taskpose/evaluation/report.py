@@ -132,8 +132,8 @@ def _figures(folder, doc):
     for rel in doc.get("figures", []):
         if not str(rel).endswith(".png"):
             continue
-        path = folder / rel
-        if not path.is_file():
+        path = (folder / rel).resolve()
+        if not path.is_relative_to(folder.resolve()) or not path.is_file():  # only figures of this folder
             missing.append(rel)
             continue
         data = base64.b64encode(path.read_bytes()).decode("ascii")
