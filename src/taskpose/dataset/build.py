@@ -314,7 +314,8 @@ def _read_records(log: Path) -> dict:
 
 def build_dataset(out, *, images_per_setting: int = 50, seed: int = 0, workers: int | None = None,
                   task_models=None, parts=None, settings=SETTINGS, model_views: int = 48,
-                  depth_scale: float = 0.1, executor=None, progress: bool = True, log=print) -> dict:
+                  depth_scale: float = 0.1, noise: StereoNoise | None = None, executor=None,
+                  progress: bool = True, log=print) -> dict:
     """Generate the benchmark dataset in ``out`` (BOP layout; see the module docstring).
 
     Parameters
@@ -328,6 +329,7 @@ def build_dataset(out, *, images_per_setting: int = 50, seed: int = 0, workers: 
     settings : settings to generate
     model_views : views fused per point-cloud model
     depth_scale : mm per depth unit
+    noise : StereoNoise of the test images and the model views (default: a D415)
     executor : an existing ``taskpose.parallel`` executor (overrides ``workers``)
 
     Returns
@@ -340,7 +342,7 @@ def build_dataset(out, *, images_per_setting: int = 50, seed: int = 0, workers: 
     out = Path(out)
     cfg = BuildConfig(images_per_setting=int(images_per_setting), seed=int(seed),
                       parts=tuple(parts or PART_NAMES), settings=tuple(settings), depth_scale=float(depth_scale),
-                      model_views=int(model_views))
+                      model_views=int(model_views), noise=asdict(noise or StereoNoise()))
     if images_per_setting < 1:
         raise InputError(f"images per setting must be >= 1, got {images_per_setting}")
     unknown = [p for p in cfg.parts if p not in PART_NAMES]
