@@ -146,11 +146,14 @@ def test_keypoints_as_positions_equal_indices():
     np.testing.assert_array_equal(a, b)
 
 
-def test_radius_neighbors_against_brute_force():
+@pytest.mark.parametrize("method", ["grid", "kdtree"])
+def test_radius_neighbors_against_brute_force(method):
     rng = np.random.default_rng(5)
     pts = rng.uniform(0, 0.05, (800, 3))
-    centres = rng.uniform(0, 0.05, (30, 3))
-    indptr, idx = radius_neighbors(pts, centres, 0.01)
+    # Centres inside, at the edge of and far outside the points' box.
+    centres = np.r_[rng.uniform(-0.01, 0.06, (40, 3)), [[1.0, 1.0, 1.0], [-1.0, 0.02, 0.02]]]
+    indptr, idx = radius_neighbors(pts, centres, 0.01, method=method)
+    assert indptr[0] == 0 and indptr[-1] == len(idx)
     for k in range(len(centres)):
         want = np.flatnonzero(np.linalg.norm(pts - centres[k], axis=1) <= 0.01)
         np.testing.assert_array_equal(np.sort(idx[indptr[k]:indptr[k + 1]]), want)

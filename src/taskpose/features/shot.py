@@ -33,10 +33,12 @@ import numpy as np
 from numba import prange
 from scipy.spatial import cKDTree
 
+from .neighbors import RadiusGrid, radius_neighbors
+
 from ..errors import InputError
 from ._checks import as_keypoints, as_normals, as_points, as_radius
 
-__all__ = ["SHOT_DIM", "CSHOT_DIM", "shot", "cshot", "shot_lrf", "radius_neighbors", "rgb_to_lab"]
+__all__ = ["SHOT_DIM", "CSHOT_DIM", "shot", "cshot", "shot_lrf", "rgb_to_lab"]
 
 NR_SHAPE_BINS = 10        # PCL's nr_shape_bins_; each volume holds NR_SHAPE_BINS + 1 bins
 NR_COLOR_BINS = 30        # PCL's nr_color_bins_
@@ -50,32 +52,6 @@ _RAD_90 = math.pi / 2
 _RAD_135 = 3 * math.pi / 4
 _RAD_PI_7_8 = 7 * math.pi / 8
 _CHUNK = 16384            # keypoints per neighbour query, bounds the CSR arrays' memory
-
-
-# ---------------------------------------------------------------- neighbours
-
-def radius_neighbors(points, centres, radius, tree: cKDTree | None = None):
-    """Points within ``radius`` of each centre, as CSR arrays.
-
-    Parameters
-    ----------
-    points : (N, 3) float, metres
-    centres : (K, 3) float, metres
-    radius : float, metres (inclusive)
-    tree : optional prebuilt ``cKDTree`` of ``points``
-
-    Returns
-    -------
-    indptr : (K + 1,) int64; the neighbours of centre k are ``indices[indptr[k]:indptr[k+1]]``
-    indices : (M,) int64 indices into ``points``, in no particular order
-    """
-    tree = cKDTree(points) if tree is None else tree
-    lists = tree.query_ball_point(centres, radius, workers=-1, return_sorted=False)
-    counts = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
-    indptr = np.zeros(len(lists) + 1, dtype=np.int64)
-    np.cumsum(counts, out=indptr[1:])
-    indices = np.fromiter((j for x in lists for j in x), dtype=np.int64, count=int(indptr[-1]))
-    return indptr, indices
 
 
 # ---------------------------------------------------------------- colour
@@ -382,14 +358,17 @@ def _run(points, normals, colors, keypoints, radius, mode):
     lrfs = np.empty((K, 3, 3))
     if K == 0:
         return out, lrfs
-    tree = cKDTree(pts)
+    grid = RadiusGrid(pts, r)
     if mode == 2:
         # The keypoint's own colour; for positions, that of the nearest surface point.
-        kk = kidx if kidx is not None else tree.query(centres, workers=-1)[1]
+        kk = kidx if kidx is not None else cKDTree(pts).query(centres, workers=-1)[1]
         centre_lab = np.ascontiguousarray(lab[kk])
     for s in range(0, K, _CHUNK):
         e = min(K, s + _CHUNK)
-        indptr, nb = radius_neighbors(pts, centres[s:e], r, tree=tree)
+        if grid.usable:
+            indptr, nb = grid.query(centres[s:e])
+        else:
+            indptr, nb = radius_neighbors(pts, centres[s:e], r, method="kdtree")
         _shot_kernel(pts, nrm, lab, centres[s:e], centre_lab[s:e] if mode == 2 else centre_lab,
                      indptr, nb, r, mode, out[s:e], lrfs[s:e])
     return out, lrfs
