@@ -74,7 +74,7 @@ def test_noise_on_a_plane_matches_the_stereo_model(h):
     T = _camera_at(h)
     out = r.render(CAM, T, color=False)
     noise = StereoNoise()
-    noisy = apply_noise(out.depth, out.cos_incidence, CAM, rng=0, noise=noise, renderer=r, T_world_sensor=T)
+    noisy = apply_noise(out.depth, out.cos_incidence, CAM, rng=0, noise=noise)
     valid = noisy > 0
     assert 0.95 < valid.mean() < 1.0  # a flat plane head-on: only the random dropouts
     err = noisy[valid] - h
@@ -111,7 +111,7 @@ def test_holes_at_depth_edges_grazing_angles_and_in_the_stereo_shadow():
     assert (clean[box_px & ~ring] > 0).mean() > 0.97
     # Stereo shadow: the right imager (+x) cannot see a strip of table just left of the box.
     shadow = apply_noise(out.depth, out.cos_incidence, CAM, rng=0,
-                         noise=StereoNoise(subpixel=0.0, dropout=0.0, edge_width_px=0), renderer=r, T_world_sensor=T_ws)
+                         noise=StereoNoise(subpixel=0.0, dropout=0.0, edge_width_px=0))
     left = shadow[240, :424]
     cols = np.nonzero(box_px[240])[0]
     strip = left[cols.min() - 8:cols.min() - 1]
@@ -143,6 +143,32 @@ def _edge_zone(depth):
     from scipy.ndimage import binary_dilation
 
     return binary_dilation(depth == 0, iterations=4)
+
+
+def test_stereo_shadow_agrees_with_ray_casting_from_the_right_imager():
+    """The row-wise ordering test against the truth: rays from each point to the right imager."""
+    from taskpose.dataset.noise import stereo_shadow
+
+    table = _plate((3, 3), 0.0)
+    objs = [table]
+    for k, (x, y, h) in enumerate([(0.0, 0.0, 0.1), (0.12, 0.05, 0.05), (-0.1, -0.06, 0.15)]):
+        mesh = trimesh.creation.cylinder(radius=0.03, height=h, sections=40) if k % 2 else \
+            trimesh.creation.box((0.06, 0.04, h))
+        T = np.eye(4)
+        T[:3, 3] = [x, y, h / 2]
+        objs.append(SceneObject(mesh, T, np.array([200, 0, 0], np.uint8), 0, "obstacle"))
+    T_ws = look_at([0.05, -0.3, 0.45], [0, 0, 0], roll=0.2)
+    r = Renderer(objs)
+    out = r.render(CAM, T_ws, color=False)
+    fast = stereo_shadow(out.depth, CAM.K[0, 0] * 0.055)
+    pts, idx = depth_to_points(out.depth, CAM.K)
+    p_w = pts @ T_ws[:3, :3].T + T_ws[:3, 3]
+    right = T_ws[:3, :3] @ [0.055, 0, 0] + T_ws[:3, 3]
+    truth = np.zeros_like(fast)
+    truth[idx[:, 0], idx[:, 1]] = r.occluded(np.broadcast_to(right, p_w.shape), p_w)
+    assert truth.sum() > 2000
+    iou = (fast & truth).sum() / (fast | truth).sum()
+    assert iou > 0.9
 
 
 def test_visible_fraction_of_a_known_occluder():

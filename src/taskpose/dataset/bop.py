@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import functools
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -120,15 +121,28 @@ def read_depth_png(path, depth_scale: float) -> np.ndarray:
     return img.astype(np.float64) * (float(depth_scale) * 1e-3)
 
 
-def write_depth_png(path, depth_m, depth_scale: float) -> None:
+def write_bytes(path, data: bytes, durable: bool = True) -> None:
+    """Write a file atomically (temporary file, then rename). ``durable=False`` skips the fsync:
+    still never half a file after a crash of the process, only after one of the machine."""
+    if durable:
+        with atomic_write(path, "wb") as fh:
+            fh.write(data)
+        return
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def write_depth_png(path, depth_m, depth_scale: float, durable: bool = True) -> None:
     """Store metres as uint16 units of ``depth_scale`` mm (values beyond the range become 0)."""
     import cv2
 
     units = np.round(np.asarray(depth_m, dtype=np.float64) * (1e3 / depth_scale))
     units[(units < 0) | (units > 65535) | ~np.isfinite(units)] = 0
     ok, buf = cv2.imencode(".png", units.astype(np.uint16), [cv2.IMWRITE_PNG_COMPRESSION, 3])
-    with atomic_write(path, "wb") as fh:
-        fh.write(buf.tobytes())
+    write_bytes(path, buf.tobytes(), durable)
 
 
 def read_image(path) -> np.ndarray:
@@ -146,7 +160,7 @@ def read_image(path) -> np.ndarray:
     return np.ascontiguousarray(img[:, :, 2::-1])
 
 
-def write_image(path, rgb, quality: int = 95) -> None:
+def write_image(path, rgb, quality: int = 95, durable: bool = True) -> None:
     """Write an RGB image (JPEG or PNG by suffix) atomically."""
     import cv2
 
@@ -155,8 +169,7 @@ def write_image(path, rgb, quality: int = 95) -> None:
     params = [cv2.IMWRITE_JPEG_QUALITY, quality] if path.suffix.lower() in (".jpg", ".jpeg") else \
         [cv2.IMWRITE_PNG_COMPRESSION, 3]
     ok, buf = cv2.imencode(path.suffix, bgr, params)
-    with atomic_write(path, "wb") as fh:
-        fh.write(buf.tobytes())
+    write_bytes(path, buf.tobytes(), durable)
 
 
 def pose_to_bop(T) -> dict:

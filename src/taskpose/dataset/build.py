@@ -31,7 +31,8 @@ from .. import __version__
 from ..errors import InputError
 from ..files import append_durably, atomic_write, sha256_file
 from ..parallel import item_rng, make_executor, progress_bar
-from .bop import SETTINGS, TARGETS_FILE, pose_to_bop, write_depth_png, write_image, write_json, write_models
+from .bop import (SETTINGS, TARGETS_FILE, pose_to_bop, write_bytes, write_depth_png, write_image, write_json,
+                  write_models)
 from .camera import D415_848x480
 from .noise import StereoNoise, apply_noise
 from .render import Renderer
@@ -122,8 +123,7 @@ def _write_mask(path, mask):
     import cv2
 
     ok, buf = cv2.imencode(".png", mask.astype(np.uint8) * 255)
-    with atomic_write(path, "wb") as fh:
-        fh.write(buf.tobytes())
+    write_bytes(path, buf.tobytes(), durable=False)
 
 
 def render_image(job: dict) -> dict:
@@ -144,13 +144,14 @@ def render_image(job: dict) -> dict:
     renderer = Renderer(scene.objects)
     T_ws = scene.T_world_sensor
     view = renderer.render(camera, T_ws, rng=rng)
-    depth = apply_noise(view.depth, view.cos_incidence, camera, rng, StereoNoise(**cfg["noise"]),
-                        renderer=renderer, T_world_sensor=T_ws)
+    depth = apply_noise(view.depth, view.cos_incidence, camera, rng, StereoNoise(**cfg["noise"]))
     root = Path(job["root"])
     sdir = root / "test" / f"{job['scene_id']:06d}"
     im = job["im_id"]
-    write_image(sdir / "rgb" / f"{im:06d}{cfg['rgb_ext']}", view.rgb)
-    write_depth_png(sdir / "depth" / f"{im:06d}.png", depth, cfg["depth_scale"])
+    # Image files are renamed into place without fsync; the record of the image is appended
+    # durably afterwards, and a resumed build re-renders any image whose files are missing.
+    write_image(sdir / "rgb" / f"{im:06d}{cfg['rgb_ext']}", view.rgb, durable=False)
+    write_depth_png(sdir / "depth" / f"{im:06d}.png", depth, cfg["depth_scale"], durable=False)
     # Annotated objects: the target first, then the other parts; distractors and the table are not.
     order = [scene.target_index] + [k for k, o in enumerate(scene.objects) if o.obj_id and k != scene.target_index]
     T_sw = np.linalg.inv(T_ws)
@@ -300,6 +301,14 @@ def fit_task_job(job: dict) -> dict:
 # ---------------------------------------------------------------------------------------------
 # the build
 
+def _image_files_present(out: Path, rec: dict, rgb_ext: str) -> bool:
+    sdir = out / "test" / f"{rec['scene_id']:06d}"
+    im = rec["im_id"]
+    files = [sdir / "rgb" / f"{im:06d}{rgb_ext}", sdir / "depth" / f"{im:06d}.png"]
+    files += [sdir / sub / f"{im:06d}_{g:06d}.png" for g in range(len(rec["gt"])) for sub in ("mask", "mask_visib")]
+    return all(f.is_file() and f.stat().st_size > 0 for f in files)
+
+
 def _read_records(log: Path) -> dict:
     done = {}
     if log.is_file():
@@ -394,8 +403,9 @@ def build_dataset(out, *, images_per_setting: int = 50, seed: int = 0, workers: 
                 continue
             sid = scene_id_of(k, s)
             for j in range(cfg.images_per_setting):
-                if (sid, j) in done:
+                if (sid, j) in done and _image_files_present(out, done[(sid, j)], cfg.rgb_ext):
                     continue
+                done.pop((sid, j), None)
                 jobs.append({"kind": "image", "root": str(out), "part_index": k, "setting": setting,
                              "scene_id": sid, "im_id": j, "config": cfg_dict,
                              "seed_index": (k * len(SETTINGS) + s) * _IMAGE_INDEX_STRIDE + j})

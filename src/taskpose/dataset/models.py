@@ -122,7 +122,7 @@ def reconstruct_model(mesh, color, *, rng=None, n_views: int = 48, distance: flo
             continue
         cam = crop_camera(camera, window)
         out = renderer.render(cam, T, rng=rng)
-        depth = apply_noise(out.depth, out.cos_incidence, cam, rng, noise, renderer=renderer, T_world_sensor=T)
+        depth = apply_noise(out.depth, out.cos_incidence, cam, rng, noise)
         p_s, idx = depth_to_points(depth, cam.K)
         # The arm reports the camera pose with a small error: the views misalign slightly.
         T_err = T.copy()

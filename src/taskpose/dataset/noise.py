@@ -13,7 +13,8 @@ Applied to a noise-free ray-cast depth image:
    dropped with a probability rising from ``grazing_start_deg`` to
    ``grazing_end_deg`` of incidence.
 4. Stereo shadow: points seen by the reference (left) imager but hidden from
-   the right one, ``baseline`` metres along +x, have no match.
+   the right one, ``baseline`` metres along +x, have no match (found on the
+   rectified rows by the ordering constraint, see ``stereo_shadow``).
 5. Sparse random dropouts.
 6. Quantisation to the depth unit, and the working range.
 """
@@ -25,7 +26,7 @@ import numpy as np
 
 from .camera import Camera
 
-__all__ = ["StereoNoise", "apply_noise", "axial_sigma"]
+__all__ = ["StereoNoise", "apply_noise", "axial_sigma", "stereo_shadow"]
 
 
 @dataclass(frozen=True)
@@ -41,7 +42,7 @@ class StereoNoise:
     edge_width_px : holes extend up to this many pixels from an edge
     grazing_start_deg, grazing_end_deg : incidence angles where dropping starts / is certain
     dropout : probability of a random missing pixel
-    shadow : model the stereo shadow (needs the renderer)
+    shadow : model the stereo shadow
     min_depth, max_depth : working range, m
     """
 
@@ -79,8 +80,36 @@ def _edges(depth, rel_jump):
     return edge
 
 
+def stereo_shadow(depth, fb: float, tol_px: float = 0.5) -> np.ndarray:
+    """Pixels of the reference (left) image that the right imager cannot see.
+
+    With rectified imagers, a point at column u and disparity D = f b / z
+    appears at u - D in the right image, on the same row. It is hidden when a
+    nearer surface to its right lands on or past that column: some u' > u with
+    u' - D(u') <= u - D(u) (a violation of the ordering constraint, which the
+    nearer surface wins). One reverse running minimum per row.
+
+    Parameters
+    ----------
+    depth : (H, W) float, metres z, 0 = nothing
+    fb : focal length (px) times baseline (m)
+
+    Returns
+    -------
+    (H, W) bool
+    """
+    z = np.asarray(depth, dtype=np.float64)
+    disparity = np.where(z > 0, fb / np.where(z > 0, z, 1.0), 0.0)
+    x_right = np.arange(z.shape[1], dtype=np.float64)[None, :] - disparity
+    # Minimum of x_right over the columns strictly to the right of each pixel.
+    rev_min = np.minimum.accumulate(x_right[:, ::-1], axis=1)[:, ::-1]
+    right_min = np.full_like(x_right, np.inf)
+    right_min[:, :-1] = rev_min[:, 1:]
+    return (z > 0) & (right_min < x_right - tol_px)
+
+
 def apply_noise(depth, cos_incidence, camera: Camera, rng=None, noise: StereoNoise = StereoNoise(),
-                renderer=None, T_world_sensor=None, quantize: bool = True):
+                quantize: bool = True):
     """Corrupt a noise-free depth image like a stereo depth camera would.
 
     Parameters
@@ -90,8 +119,6 @@ def apply_noise(depth, cos_incidence, camera: Camera, rng=None, noise: StereoNoi
     camera : Camera (fx for the disparity, depth_scale for the quantisation)
     rng : numpy Generator, int or None
     noise : StereoNoise
-    renderer : render.Renderer of the same scene, for the stereo shadow (skipped when None)
-    T_world_sensor : (4, 4), needed with ``renderer``
     quantize : round to the depth unit ``camera.depth_scale`` mm
 
     Returns
@@ -127,17 +154,8 @@ def apply_noise(depth, cos_incidence, camera: Camera, rng=None, noise: StereoNoi
     p = np.clip((angle - noise.grazing_start_deg) / (noise.grazing_end_deg - noise.grazing_start_deg), 0, 1)
     drop |= rng.random(z.shape) < p
     # 4. Stereo shadow: the right imager cannot see the point.
-    if noise.shadow and renderer is not None and T_world_sensor is not None:
-        T = np.asarray(T_world_sensor, dtype=np.float64)
-        rows, cols = np.nonzero(valid & ~drop)
-        zz = z[rows, cols]
-        p_s = np.stack([(cols - camera.K[0, 2]) * zz / camera.K[0, 0],
-                        (rows - camera.K[1, 2]) * zz / camera.K[1, 1], zz], axis=1)
-        right = T[:3, :3] @ np.array([noise.baseline, 0.0, 0.0]) + T[:3, 3]
-        p_w = p_s @ T[:3, :3].T + T[:3, 3]
-        # Test the segment from the right imager towards the point, stopping short of the surface.
-        hidden = renderer.occluded(np.broadcast_to(right, p_w.shape), p_w)
-        drop[rows[hidden], cols[hidden]] = True
+    if noise.shadow:
+        drop |= stereo_shadow(z, fb)
     # 5. Random dropouts.
     if noise.dropout > 0:
         drop |= rng.random(z.shape) < noise.dropout

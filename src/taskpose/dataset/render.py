@@ -12,6 +12,7 @@ methods and for people to read the images, not photorealism.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -88,14 +89,24 @@ def pixel_rays(camera: Camera, T_world_sensor, window=None):
     """
     if window is None:
         window = (0, 0, camera.width, camera.height)
+    d = _sensor_directions(tuple(camera.K.reshape(-1)), tuple(int(x) for x in window))
+    T = np.asarray(T_world_sensor, dtype=np.float64)
+    rays = np.empty(d.shape[:2] + (6,), dtype=np.float32)
+    rays[..., :3] = T[:3, 3]
+    rays[..., 3:] = d @ T[:3, :3].T.astype(np.float32)
+    return rays
+
+
+@functools.lru_cache(maxsize=8)
+def _sensor_directions(K: tuple, window: tuple) -> np.ndarray:
+    # Every image of a dataset shares one camera: its ray directions are computed once.
+    K = np.asarray(K).reshape(3, 3)
     u0, v0, u1, v1 = window
-    K = camera.K
     u, v = np.meshgrid(np.arange(u0, u1, dtype=np.float64), np.arange(v0, v1, dtype=np.float64))
     d = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
-    T = np.asarray(T_world_sensor, dtype=np.float64)
-    d_world = d @ T[:3, :3].T
-    o = np.broadcast_to(T[:3, 3], d_world.shape)
-    return np.concatenate([o, d_world], axis=-1).astype(np.float32)
+    d = d.astype(np.float32)
+    d.setflags(write=False)
+    return d
 
 
 class Renderer:
@@ -143,10 +154,9 @@ class Renderer:
         label = self._lut[np.minimum(gid, len(self._lut) - 1)]
         label[~hit] = -1
         R_sw = T[:3, :3].T
-        n_s = n_world @ R_sw.T  # normals in the sensor frame
-        d = rays[..., 3:] @ R_sw.T
-        d /= np.linalg.norm(d, axis=-1, keepdims=True)
-        cos = -(n_s * d).sum(-1)
+        n_s = n_world @ R_sw.T.astype(np.float32)  # normals in the sensor frame
+        d = _sensor_directions(tuple(camera.K.reshape(-1)), (0, 0, camera.width, camera.height))
+        cos = -(n_s * d).sum(-1) / np.sqrt((d * d).sum(-1))
         flip = cos < 0  # thin or open geometry seen from behind: use the face towards the camera
         n_s[flip] *= -1
         cos = np.abs(cos)
@@ -250,8 +260,8 @@ def shade(albedo, normals, cos_view, light_sensor, hit, rng=None, ambient=0.3, i
     rng = np.random.default_rng(rng)
     lam = np.clip(normals @ np.asarray(light_sensor, dtype=np.float32), 0, None)
     intensity = ambient + 0.45 * lam + 0.35 * cos_view
-    img = albedo * intensity[..., None]
+    img = albedo.astype(np.float32) * intensity[..., None]
     img[~hit] = 12.0  # the far background of the room
     if image_noise:
-        img += rng.normal(0.0, image_noise, size=img.shape)
+        img += image_noise * rng.standard_normal(size=img.shape, dtype=np.float32)
     return np.clip(np.round(img), 0, 255).astype(np.uint8)
