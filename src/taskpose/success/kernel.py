@@ -344,6 +344,130 @@ def _predict_general(Xq, X, npos, h, modes, coef, out):
         out[i, 2] = s2
 
 
+@nb.njit(inline="always", **_NB)
+def _wrap_axis(d, inv, tt, c):
+    """One rotation axis with copies j = 0, ±1, ±2 (enough for h <= H_FOURIER), branch-free.
+
+    d is wrapped into [-π, π]; u = d/h, T = 2π/h; the copy j weighs
+    exp(-(2ujT + j²T²)/2) relative to the main term, so with r1 = exp(-uT - T²/2),
+    r2 = exp(uT - T²/2) (both in [e^(-T²), 1]) the copies ±2 are c·r1², c·r2², c = e^(-T²).
+    At h <= 2 the first dropped copy (±3) weighs < 1.4e-13 of the main term.
+    Returns (u², S, g) with S the copy factor and g = ∂log/∂log h.
+    """
+    d = d - _TWO_PI * np.rint(d * (1.0 / _TWO_PI))
+    u = d * inv
+    ut = u * tt
+    half = 0.5 * tt * tt
+    r1 = _exp_neg(-ut - half)
+    r2 = _exp_neg(ut - half)
+    r3 = c * r1 * r1
+    r4 = c * r2 * r2
+    s = 1.0 + r1 + r2 + r3 + r4
+    a = u * u
+    g = (a + r1 * (u + tt) ** 2 + r2 * (u - tt) ** 2 + r3 * (u + 2 * tt) ** 2 + r4 * (u - 2 * tt) ** 2) / s
+    return a, s, g
+
+
+@nb.njit(inline="always", **_NB)
+def _acc7w(Z, R, lo, hi, z0, z1, z2, x3, x4, x5, inv, tt, cc):
+    s = 0.0
+    g0 = 0.0
+    g1 = 0.0
+    g2 = 0.0
+    g3 = 0.0
+    g4 = 0.0
+    g5 = 0.0
+    for j in range(lo, hi):
+        u0 = Z[0, j] - z0
+        u1 = Z[1, j] - z1
+        u2 = Z[2, j] - z2
+        a0 = u0 * u0
+        a1 = u1 * u1
+        a2 = u2 * u2
+        a3, s3, e3 = _wrap_axis(R[0, j] - x3, inv[0], tt[0], cc[0])
+        a4, s4, e4 = _wrap_axis(R[1, j] - x4, inv[1], tt[1], cc[1])
+        a5, s5, e5 = _wrap_axis(R[2, j] - x5, inv[2], tt[2], cc[2])
+        w = _exp_neg(-0.5 * (a0 + a1 + a2 + a3 + a4 + a5)) * (s3 * s4 * s5)
+        s += w
+        g0 += w * a0
+        g1 += w * a1
+        g2 += w * a2
+        g3 += w * e3
+        g4 += w * e4
+        g5 += w * e5
+    return s, g0, g1, g2, g3, g4, g5
+
+
+@nb.njit(parallel=True, **_NB)
+def _loo_wrapped(Z, R, npos, rows, inv, tt, cc, out):
+    """LOO sums, rotations with their ±1, ±2 copies (modes PLAIN, WRAP, CONST), vectorised.
+
+    Z (3, N) scaled translations; R (3, N) raw rotations; positives first.
+    """
+    n = Z.shape[1]
+    for r in nb.prange(rows.shape[0]):
+        i = rows[r]
+        z0, z1, z2, x3, x4, x5 = Z[0, i], Z[1, i], Z[2, i], R[0, i], R[1, i], R[2, i]
+        if i < npos:
+            a = _acc7w(Z, R, 0, i, z0, z1, z2, x3, x4, x5, inv, tt, cc)
+            b = _acc7w(Z, R, i + 1, npos, z0, z1, z2, x3, x4, x5, inv, tt, cc)
+            c = _acc7w(Z, R, npos, n, z0, z1, z2, x3, x4, x5, inv, tt, cc)
+            for k in range(7):
+                out[r, k] = a[k] + b[k]
+                out[r, 7 + k] = c[k]
+        else:
+            a = _acc7w(Z, R, 0, npos, z0, z1, z2, x3, x4, x5, inv, tt, cc)
+            b = _acc7w(Z, R, npos, i, z0, z1, z2, x3, x4, x5, inv, tt, cc)
+            c = _acc7w(Z, R, i + 1, n, z0, z1, z2, x3, x4, x5, inv, tt, cc)
+            for k in range(7):
+                out[r, k] = a[k]
+                out[r, 7 + k] = b[k] + c[k]
+
+
+@nb.njit(inline="always", **_NB)
+def _acc2w(Z, R, lo, hi, z0, z1, z2, x3, x4, x5, inv, tt, cc):
+    s = 0.0
+    s2 = 0.0
+    for j in range(lo, hi):
+        u0 = Z[0, j] - z0
+        u1 = Z[1, j] - z1
+        u2 = Z[2, j] - z2
+        a3, s3, e3 = _wrap_axis(R[0, j] - x3, inv[0], tt[0], cc[0])
+        a4, s4, e4 = _wrap_axis(R[1, j] - x4, inv[1], tt[1], cc[1])
+        a5, s5, e5 = _wrap_axis(R[2, j] - x5, inv[2], tt[2], cc[2])
+        w = _exp_neg(-0.5 * (u0 * u0 + u1 * u1 + u2 * u2 + a3 + a4 + a5)) * (s3 * s4 * s5)
+        s += w
+        s2 += w * w
+    return s, s2
+
+
+@nb.njit(parallel=True, **_NB)
+def _predict_wrapped(Zq, Rq, Z, R, npos, inv, tt, cc, out):
+    n = Z.shape[1]
+    for i in nb.prange(Zq.shape[1]):
+        z0, z1, z2, x3, x4, x5 = Zq[0, i], Zq[1, i], Zq[2, i], Rq[0, i], Rq[1, i], Rq[2, i]
+        sp, sp2 = _acc2w(Z, R, 0, npos, z0, z1, z2, x3, x4, x5, inv, tt, cc)
+        sn, sn2 = _acc2w(Z, R, npos, n, z0, z1, z2, x3, x4, x5, inv, tt, cc)
+        # the constant factor 5 per CONST axis cancels in p, but not in Σw² / (Σw)²: both scale alike
+        out[i, 0] = sp
+        out[i, 1] = sn
+        out[i, 2] = sp2 + sn2
+
+
+def _wrapped_args(theta, h, modes):
+    """Scaled translations, raw rotations, and per-rotation 1/h, 2π/h, exp(-(2π/h)²) (0, 0, 1 if CONST)."""
+    inv = np.where(modes[3:] == CONST, 0.0, 1.0 / h[3:])
+    tt = _TWO_PI * inv
+    cc = np.exp(-tt * tt)
+    Z = np.ascontiguousarray((theta[:, :3] / h[:3]).T)
+    R = np.ascontiguousarray(theta[:, 3:].T)
+    return Z, R, inv, tt, cc
+
+
+def _uses_wrapped(modes):
+    return not np.any(modes == FOURIER)
+
+
 def _span(*arrays):
     lo = np.min([a.min(axis=0) for a in arrays], axis=0)
     hi = np.max([a.max(axis=0) for a in arrays], axis=0)
@@ -378,6 +502,9 @@ def loo_sums(theta, npos, h, rows=None):
     out = np.empty((rows.shape[0], 14))
     if np.all((modes == PLAIN) | (modes == CONST)):
         _loo_plain(_scaled(theta, h, modes), int(npos), rows, out)
+    elif _uses_wrapped(modes):
+        Z, R, inv, tt, cc = _wrapped_args(theta, h, modes)
+        _loo_wrapped(Z, R, int(npos), rows, inv, tt, cc, out)
     else:
         _loo_general(np.ascontiguousarray(theta.T), int(npos), rows, h, modes, _fourier_coefs(h, modes), out)
     return out, modes
@@ -403,6 +530,10 @@ def predict_sums(query, theta, npos, h):
     modes = plan_axes(h, _span(theta, query))
     if np.all((modes == PLAIN) | (modes == CONST)):
         _predict_plain(_scaled(query, h, modes), _scaled(theta, h, modes), int(npos), out)
+    elif _uses_wrapped(modes):
+        Zq, Rq, inv, tt, cc = _wrapped_args(query, h, modes)
+        Z, R, *_ = _wrapped_args(theta, h, modes)
+        _predict_wrapped(Zq, Rq, Z, R, int(npos), inv, tt, cc, out)
     else:
         _predict_general(np.ascontiguousarray(query.T), np.ascontiguousarray(theta.T), int(npos), h,
                          modes, _fourier_coefs(h, modes), out)
@@ -414,9 +545,9 @@ def predict_sums(query, theta, npos, h):
 class _Grid:
     """Samples binned for neighbour search in scaled coordinates.
 
-    Cells of width >= ``radius`` on the two most selective scaled axes (a, b),
+    Cells of width >= ``radius`` / 2 on the two most selective scaled axes (a, b),
     samples sorted by cell and then along a third axis c, so the samples of a
-    query's 3 x 3 cells within ``radius`` along c are a contiguous window.
+    query's 5 x 5 cells within ``radius`` along c are a contiguous window.
     """
 
     def __init__(self, theta, npos, h, radius, modes):
@@ -430,11 +561,12 @@ class _Grid:
         a, b, c = (int(k) for k in order[:3])
         self.axes = np.array([a, b, c], dtype=np.int64)
         self.lo = z.min(axis=0)
-        width = float(radius)
+        width = float(radius) / 2.0
         ncell = lambda w, k: int(max(spans[k], 0.0) // w) + 1  # noqa: E731
         while ncell(width, a) * ncell(width, b) > max(4 * n, 16):
             width *= 1.5
         self.width = width
+        self.reach = int(math.ceil(float(radius) / width - 1e-12))   # cells to visit on each side
         self.na, self.nb = ncell(width, a), ncell(width, b)
         ca = np.minimum(((z[:, a] - self.lo[a]) // width).astype(np.int64), self.na - 1)
         cb = np.minimum(((z[:, b] - self.lo[b]) // width).astype(np.int64), self.nb - 1)
@@ -470,7 +602,7 @@ def _window(Zc, s, e, lo, hi):
 
 
 @nb.njit(parallel=True, **_NB)
-def _local_sums(Zq, Xq, selfidx, Z, X, y, perm, starts, axes, na, nb_, lo, width, r2,
+def _local_sums(Zq, Xq, selfidx, Z, X, y, perm, starts, axes, na, nb_, lo, width, reach, r2,
                 plain, h, modes, coef, want_grad, out):
     """Kernel sums over neighbours within scaled distance sqrt(r2) of each query.
 
@@ -484,11 +616,11 @@ def _local_sums(Zq, Xq, selfidx, Z, X, y, perm, starts, axes, na, nb_, lo, width
         x = Xq[:, i].copy()
         g = np.zeros(6)
         acc = np.zeros(16)
-        ca = int((z[a] - lo[a]) // width)
-        cb = int((z[b] - lo[b]) // width)
+        ca = int(math.floor((z[a] - lo[a]) / width))
+        cb = int(math.floor((z[b] - lo[b]) / width))
         me = selfidx[i]
-        for ia in range(max(ca - 1, 0), min(ca + 2, na)):
-            for ib in range(max(cb - 1, 0), min(cb + 2, nb_)):
+        for ia in range(max(ca - reach, 0), min(ca + reach + 1, na)):
+            for ib in range(max(cb - reach, 0), min(cb + reach + 1, nb_)):
                 cell = ia * nb_ + ib
                 j0, j1 = _window(Z[c], starts[cell], starts[cell + 1], z[c] - rr, z[c] + rr)
                 if plain:
@@ -589,7 +721,7 @@ def _local(query, theta, npos, h, radius, selfidx, span):
     zq = np.ascontiguousarray((query * grid.inv).T)
     out = np.empty((query.shape[0], 16))
     _local_sums(zq, np.ascontiguousarray(query.T), selfidx, grid.Z, grid.X, grid.y, grid.perm, grid.starts,
-                grid.axes, grid.na, grid.nb, grid.lo, grid.width, float(radius) ** 2, grid.plain, h, modes,
+                grid.axes, grid.na, grid.nb, grid.lo, grid.width, grid.reach, float(radius) ** 2, grid.plain, h, modes,
                 _fourier_coefs(h, modes), True, out)
     return out
 

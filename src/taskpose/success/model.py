@@ -32,6 +32,7 @@ FORMAT = "taskpose.success_model"
 FORMAT_VERSION = 1
 P_CLIP = 1e-12          # p is clipped to [P_CLIP, 1 - P_CLIP] inside the log-likelihood
 LOCAL_AUTO_N = 20_000   # neighbors="auto" uses the kernel's locality above this many samples
+WARM_START_N = 10_000   # above this many samples the search starts from a subset's optimum
 
 
 def check_theta(theta, name="theta", source=None) -> np.ndarray:
@@ -276,6 +277,20 @@ class SuccessModel:
         n = self.theta_.shape[0]
         h0 = self._scott()
         free = ~self._degenerate
+        warm = None
+        if n > WARM_START_N:
+            # Many samples: start from the optimum of a random subset, shrunk by the
+            # asymptotic rate n^(-1/(d+4)); the full-N search then needs few iterations.
+            sub = np.sort(self._rng.choice(n, WARM_START_N, replace=False))
+            ysub = self.y_[sub]
+            if 0 < ysub.sum() < ysub.size:
+                pilot = SuccessModel(limits=self.limits_, neighbors="exact", max_iter=self.max_iter).fit(
+                    self.theta_[sub], ysub)
+                d = max(1, int(free.sum()))
+                shrink = (WARM_START_N / n) ** (1.0 / (d + 4))
+                at_top = np.array(pilot.fit_info_["at_upper_bound"])
+                h0 = np.where(at_top | self._degenerate, pilot.bandwidth_, pilot.bandwidth_ * shrink)
+                warm = dict(n=WARM_START_N, bandwidth=pilot.bandwidth_.tolist(), time_s=pilot.fit_info_["time_s"])
         lo = np.log(self._range * 1e-4)
         hi = np.log(self._range * 100.0)
         # A rotation kernel ten times wider than the data is flat across it; stopping where the
@@ -310,7 +325,7 @@ class SuccessModel:
                        options=dict(maxiter=int(self.max_iter), ftol=1e-10, gtol=1e-6))
         h = np.exp(full(res.x))
         info = dict(searched=True, n_iter=int(res.nit), n_eval=state["n_eval"], converged=bool(res.success),
-                    message=str(res.message), start_bandwidth=h0.tolist(),
+                    message=str(res.message), start_bandwidth=h0.tolist(), warm_start=warm,
                     at_upper_bound=[bool(free[k] and full(res.x)[k] >= hi[k] - 1e-9) for k in range(6)])
         return h, -float(res.fun) * n, info
 

@@ -1,0 +1,208 @@
+"""Benchmark of the success model's kernels and fit (issue: Foundation, Benchmark section).
+
+Every figure is printed with its ratio against a baseline measured in the same
+run: a plain NumPy implementation of the same wrapped LOO objective, and
+statsmodels' KernelReg cv_ls for the bandwidth search. Samples are uniform
+within Table 1's Task 3 limits, outcomes from the built-in synthetic success
+function. The machine is shared: the load average is printed with the figures.
+
+    python benchmarks/bench_success.py [--quick] [--skip-1e6]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from taskpose.success import SuccessModel, kernel
+from taskpose.success.synthetic import sample_synthetic
+from taskpose.tasks import load_task
+
+PI = np.pi
+
+
+def numpy_loo(theta, y, h, rows, copies=1, chunk=256):
+    """Plain NumPy LOO log-likelihood: eq. G6D with ±``copies`` 2π copies per rotation."""
+    ll = 0.0
+    for s in range(0, len(rows), chunk):
+        r = rows[s:s + chunk]
+        d = theta[None, :, :] - theta[r, None, :]
+        w = np.exp(-0.5 * np.sum((d[..., :3] / h[:3]) ** 2, axis=-1))
+        for k in range(3, 6):
+            w *= sum(np.exp(-0.5 * ((d[..., k] + 2 * PI * j) / h[k]) ** 2) for j in range(-copies, copies + 1))
+        w[np.arange(len(r)), r] = 0.0
+        p = np.clip((w * y).sum(1) / w.sum(1), 1e-12, 1 - 1e-12)
+        ll += np.sum(np.where(y[r] == 1, np.log(p), np.log1p(-p)))
+    return ll
+
+
+def numpy_predict(query, theta, y, h, copies=1, chunk=256):
+    out = np.empty(len(query))
+    for s in range(0, len(query), chunk):
+        d = theta[None, :, :] - query[s:s + chunk, None, :]
+        w = np.exp(-0.5 * np.sum((d[..., :3] / h[:3]) ** 2, axis=-1))
+        for k in range(3, 6):
+            w *= sum(np.exp(-0.5 * ((d[..., k] + 2 * PI * j) / h[k]) ** 2) for j in range(-copies, copies + 1))
+        out[s:s + chunk] = (w * y).sum(1) / w.sum(1)
+    return out
+
+
+def timed(fn, repeat=1):
+    best = np.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        result = fn()
+        best = min(best, time.perf_counter() - t)
+    return best, result
+
+
+def load():
+    return "load average %.1f %.1f %.1f" % os.getloadavg()
+
+
+def data(n, seed=0, full_circle=False):
+    s = sample_synthetic("task3", n, rng=seed)
+    theta = s.theta.copy()
+    if full_circle:   # rotations all round the circle: the seam and its copies matter
+        theta[:, 3:] = np.random.default_rng(seed + 1).uniform(-PI, PI, (n, 3))
+    order = np.argsort(1 - s.y, kind="stable")
+    return theta[order], s.y[order].astype(float), int(s.y.sum())
+
+
+def bench_loo(n, full_circle, numpy_rows):
+    lim = load_task("task3").limits
+    theta, y, npos = data(n, full_circle=full_circle)
+    h = (lim[:, 1] - lim[:, 0]) * 0.1
+    if full_circle:
+        h[3:] = [0.4, 0.6, 1.0]
+    kernel.loo_sums(theta[:50], 25, h)          # compile / load the cache
+    reps = 3 if n <= 5000 else 1
+    t_ours, (sums, modes) = timed(lambda: kernel.loo_sums(theta, npos, h), reps)
+    rows = np.linspace(0, n - 1, min(numpy_rows, n)).astype(int)
+    t_np = timed(lambda: numpy_loo(theta, y, h, rows))[0] * n / len(rows)
+    pairs = n * (n - 1)
+    names = {kernel.PLAIN: "plain", kernel.WRAP: "wrap", kernel.FOURIER: "fourier", kernel.CONST: "const"}
+    form = "/".join(names[m] for m in modes[3:])
+    print(f"LOO objective N={n:>6} {'full-circle' if full_circle else 'Table 1   '} rotations [{form}]: "
+          f"{t_ours:.4f} s/eval, {pairs / t_ours / 1e9:.3f} G pairs/s | NumPy (±1 copy"
+          f"{', extrapolated from %d rows' % len(rows) if len(rows) < n else ''}) {t_np:.3f} s "
+          f"-> {t_np / t_ours:.0f}x")
+
+
+def bench_fit_3300():
+    lim = load_task("task3").limits
+    s = sample_synthetic("task3", 3300, rng=1)
+    SuccessModel(bandwidth=(lim[:, 1] - lim[:, 0]) * 0.1, limits=lim).fit(s.theta[:100], s.y[:100])   # warm
+    t, model = timed(lambda: SuccessModel(limits=lim, neighbors="exact").fit(s.theta, s.y))
+    info = model.fit_info_
+    print(f"full bandwidth fit N=3300: {t:.2f} s ({info['n_iter']} iterations, {info['n_eval']} evaluations, "
+          f"LOO log-lik {info['objective']:.2f}) [goal < 2 s]")
+    return t, model
+
+
+STATSMODELS_SNIPPET = """
+import numpy as np, time, warnings
+warnings.simplefilter('ignore')
+from statsmodels.nonparametric.kernel_regression import KernelReg
+from taskpose.success.synthetic import sample_synthetic
+s = sample_synthetic('task3', {n}, rng=1)
+t = time.perf_counter()
+kr = KernelReg(s.y.astype(float), s.theta, var_type='cccccc', reg_type='lc', bw='cv_ls')
+print(time.perf_counter() - t)
+"""
+
+
+def bench_statsmodels(n=400, timeout=600.0):
+    from statsmodels.nonparametric.kernel_regression import KernelReg
+
+    lim = load_task("task3").limits
+    s = sample_synthetic("task3", n, rng=1)
+    t_ours, _ = timed(lambda: SuccessModel(limits=lim, neighbors="exact").fit(s.theta, s.y))
+    kr = KernelReg(s.y.astype(float), s.theta, var_type="cccccc", reg_type="lc",
+                   bw=(lim[:, 1] - lim[:, 0]) * 0.1)
+    t_one = timed(lambda: kr.cv_loo(kr.bw, kr.est[kr.reg_type]))[0]
+    try:
+        res = subprocess.run([sys.executable, "-c", STATSMODELS_SNIPPET.format(n=n)], capture_output=True,
+                             text=True, timeout=timeout)
+        t_sm = float(res.stdout.strip().splitlines()[-1])
+        how = "full run"
+    except (subprocess.TimeoutExpired, ValueError, IndexError):
+        t_sm = t_one * 1000           # fmin's default evaluation budget in KernelReg's cv_ls
+        how = f"timed out after {timeout:.0f} s; one cv_loo evaluation {t_one:.3f} s x 1000 evaluations"
+    print(f"statsmodels KernelReg cv_ls N={n}: {t_sm:.1f} s ({how}) | ours {t_ours:.3f} s -> {t_sm / t_ours:.0f}x")
+
+
+def bench_predict(model):
+    lim = load_task("task3").limits
+    rng = np.random.default_rng(5)
+    q = rng.uniform(lim[:, 0], lim[:, 1], (100_000, 6))
+    model.predict_proba(q[:10])
+    t, _ = timed(lambda: model.predict_proba(q), 3)
+    theta, y = model.theta_, model.y_.astype(float)
+    t_np = timed(lambda: numpy_predict(q[:2000], theta, y, model.bandwidth_))[0] * 50
+    print(f"predict_proba 100,000 poses vs N=3300: {t:.3f} s [goal < 0.5 s] | NumPy (extrapolated from 2000) "
+          f"{t_np:.2f} s -> {t_np / t:.0f}x")
+
+
+def bench_large(n, full=True, eval_rows=None):
+    lim = load_task("task3").limits
+    s = sample_synthetic("task3", n, rng=2)
+    if full:
+        t = time.perf_counter()
+        model = SuccessModel(limits=lim, neighbors="local", random_state=0).fit(s.theta, s.y)
+        t = time.perf_counter() - t
+        info, eff = model.fit_info_, model.cutoff_effect_
+        warm = info.get("warm_start") or {}
+        print(f"fit N={n}: {t:.1f} s ({info['n_iter']} iterations, {info['n_eval']} evaluations at full N, "
+              f"warm start from {warm.get('n')} samples in {warm.get('time_s', 0):.1f} s); cut-off radius "
+              f"{eff['radius']}: max |dp| {eff['max_abs_dp']:.1e} (mean {eff['mean_abs_dp']:.1e}) over "
+              f"{eff['n_checked']} samples, mean {eff['mean_neighbours']:.0f} neighbours")
+        return model
+    # too long to run here: time one LOO evaluation over a subset of rows and extrapolate
+    pilot = SuccessModel(limits=lim, neighbors="exact").fit(s.theta[:10000], s.y[:10000])
+    h = pilot.bandwidth_ * np.where(pilot.fit_info_["at_upper_bound"], 1.0, (10000 / n) ** 0.1)
+    order = np.argsort(1 - s.y, kind="stable")
+    ts, npos = s.theta[order], int(s.y.sum())
+    rows = np.sort(np.random.default_rng(0).choice(n, eval_rows, replace=False))
+    t, sums = timed(lambda: kernel.loo_sums_local(ts, npos, h, 6.0, rows=rows))
+    per_eval = t * n / eval_rows
+    q = ts[rows[:300]]
+    ex = kernel.predict_sums(q, ts, npos, h)
+    lo = kernel.predict_sums_local(q, ts, npos, h, 6.0)
+    dp = np.abs(ex[:, 0] / (ex[:, 0] + ex[:, 1]) - lo[:, 0] / (lo[:, 0] + lo[:, 1]))
+    print(f"fit N={n}: one local LOO evaluation over {eval_rows} of {n} rows took {t:.1f} s -> "
+          f"{per_eval:.0f} s per full evaluation; at ~15 evaluations after a warm start about "
+          f"{15 * per_eval / 60:.0f} min (extrapolated, not run) [goal < 30 min]; cut-off max |dp| {dp.max():.1e}")
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="skip N >= 100,000 and the statsmodels run")
+    ap.add_argument("--skip-1e6", action="store_true")
+    ap.add_argument("--full-1e5", action="store_true", help="run the whole fit at N=100,000 (else extrapolate)")
+    args = ap.parse_args()
+    import numba
+
+    print(f"taskpose success benchmark; numba threads {numba.get_num_threads()}; {load()}")
+    for n, rows in ((3300, 3300), (30000, 600)):
+        bench_loo(n, False, rows)
+        bench_loo(n, True, min(rows, 600))
+    _, model = bench_fit_3300()
+    bench_predict(model)
+    if not args.quick:
+        bench_statsmodels()
+        if args.full_1e5:
+            bench_large(100_000, full=True)
+        else:
+            bench_large(100_000, full=False, eval_rows=5000)
+        if not args.skip_1e6:
+            bench_large(1_000_000, full=False, eval_rows=1000)
+    print(load())
+
+
+if __name__ == "__main__":
+    main()
