@@ -2,11 +2,15 @@
 
 1. Speed: a 50k-point smooth surface at ~0.55 points/mm^2 (~170 neighbours per
 support at 10 mm, ~700 at 20 mm), 2,000 keypoints.
-2. A ~50k-point scene (a part, moved and noisy, on a table plane, ~0.55 points/mm^2)
-and a ~20k-point model of the part, 2,000 keypoints each, support radius 10 mm and
-20 mm: normals, SHOT, matching, and the share of correct matches. FPFH is computed by Open3D over the whole cloud (it needs every point's SPFH)
-and its keypoint rows taken; per keypoint, its time is divided by the 2,000 keypoints.
-Timings are the best of 3 runs; the machine is shared, so they are noisy.
+2. A ~50k-point scene (a view of a part, moved and noisy, on a table plane, ~0.55
+points/mm^2) and a ~20k-point model of the part, 2,000 keypoints each, support
+radius 10 mm and 20 mm: normals, SHOT, matching, and the share of correct matches,
+also for a noisy moved copy of the whole model.
+
+FPFH is computed by Open3D over the whole cloud (it needs every point's SPFH) and
+its keypoint rows taken; per keypoint, its time is divided by the 2,000 keypoints.
+Timings are the best of 3 runs (FPFH on the scene: 1); the machine is shared, so
+they are noisy: compare the ratios.
 
     .venv/bin/python benchmarks/bench_features.py
 """

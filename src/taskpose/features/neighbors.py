@@ -9,11 +9,22 @@ hundred neighbours per centre. Results are the same set (inclusive radius).
 """
 from __future__ import annotations
 
+import contextlib
+import warnings
+
 import numba
 import numpy as np
 from numba import prange
 
-__all__ = ["radius_neighbors", "RadiusGrid"]
+__all__ = ["radius_neighbors", "RadiusGrid", "quiet_threading_warning"]
+
+
+@contextlib.contextmanager
+def quiet_threading_warning():
+    """Silence numba's notice that Open3D's bundled TBB is too old (numba then uses OpenMP)."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="The TBB threading layer requires TBB")
+        yield
 
 _MAX_KEYS = 2 ** 62
 
@@ -48,7 +59,8 @@ class RadiusGrid:
         centres = np.ascontiguousarray(centres, dtype=np.float64)
         counts = np.zeros(len(centres), dtype=np.int64)
         args = (self.sorted_points, self.keys, self.origin, self.radius, self.dims, centres)
-        _count(*args, counts)
+        with quiet_threading_warning():
+            _count(*args, counts)
         indptr = np.zeros(len(centres) + 1, dtype=np.int64)
         np.cumsum(counts, out=indptr[1:])
         indices = np.empty(int(indptr[-1]), dtype=np.int64)

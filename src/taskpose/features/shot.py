@@ -22,7 +22,8 @@ enhanced 3D feature matching", ICIP 2011 (CSHOT). The definitions follow PCL
 Rows of keypoints with fewer than 5 neighbours (keypoint excluded) are NaN, as
 are their LRFs.
 
-The kernels are compiled with numba and run over keypoints in parallel.
+The kernels are compiled with numba (cached on disk) and run over keypoints in
+parallel; neighbours come from the grid search of ``neighbors.py``.
 """
 from __future__ import annotations
 
@@ -33,10 +34,9 @@ import numpy as np
 from numba import prange
 from scipy.spatial import cKDTree
 
-from .neighbors import RadiusGrid, radius_neighbors
-
 from ..errors import InputError
 from ._checks import as_keypoints, as_normals, as_points, as_radius
+from .neighbors import RadiusGrid, quiet_threading_warning, radius_neighbors
 
 __all__ = ["SHOT_DIM", "CSHOT_DIM", "shot", "cshot", "shot_lrf", "rgb_to_lab"]
 
@@ -369,8 +369,9 @@ def _run(points, normals, colors, keypoints, radius, mode):
             indptr, nb = grid.query(centres[s:e])
         else:
             indptr, nb = radius_neighbors(pts, centres[s:e], r, method="kdtree")
-        _shot_kernel(pts, nrm, lab, centres[s:e], centre_lab[s:e] if mode == 2 else centre_lab,
-                     indptr, nb, r, mode, out[s:e], lrfs[s:e])
+        with quiet_threading_warning():
+            _shot_kernel(pts, nrm, lab, centres[s:e], centre_lab[s:e] if mode == 2 else centre_lab,
+                         indptr, nb, r, mode, out[s:e], lrfs[s:e])
     return out, lrfs
 
 
