@@ -9,9 +9,18 @@ __all__ = ["voxel_downsample", "uniform_keypoints"]
 
 
 def _voxel_labels(points: np.ndarray, voxel: float):
+    """Integer cell of each point, (N, 3); its voxel's rank in lexicographic cell order, (N,); counts."""
     # Voxels are anchored at the origin, as PCL's grids are (floor(x / leaf)).
     cells = np.floor(points / voxel).astype(np.int64)
-    _, labels, counts = np.unique(cells, axis=0, return_inverse=True, return_counts=True)
+    lo = cells.min(axis=0)
+    dims = cells.max(axis=0) - lo + 1
+    if np.prod(dims.astype(np.float64)) < 2.0 ** 62:
+        # One int64 key per cell, ordered as the cells are lexicographically: a 1-D unique is fast.
+        c = cells - lo
+        keys = (c[:, 0] * dims[1] + c[:, 1]) * dims[2] + c[:, 2]
+        _, labels, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    else:
+        _, labels, counts = np.unique(cells, axis=0, return_inverse=True, return_counts=True)
     return cells, labels.reshape(-1), counts
 
 
