@@ -18,13 +18,13 @@ PARTS = {"task1": ("motor_cap_1", 1), "task2": ("motor_frame", 2), "task3": ("mo
 
 # Per task: tau_t (m), tau_r (deg), f_max per stage (N), criterion.
 TASK_SETTINGS = {
-    "task1": dict(tau_t=1.0e-3, tau_r_deg=1.0, f_max=dict(grasp=150.0, carry=60.0, install=150.0),
+    "task1": dict(tau_t=1.0e-3, tau_r_deg=1.0, f_max=dict(grasp=50.0, carry=60.0, install=150.0),
                   criterion="install_pose"),
-    "task2": dict(tau_t=1.0e-3, tau_r_deg=1.0, f_max=dict(grasp=150.0, carry=60.0, install=150.0),
+    "task2": dict(tau_t=1.0e-3, tau_r_deg=1.0, f_max=dict(grasp=60.0, carry=60.0, install=150.0),
                   criterion="install_pose"),
-    "task3": dict(tau_t=1.0e-3, tau_r_deg=1.0, f_max=dict(grasp=150.0, carry=60.0, install=150.0),
+    "task3": dict(tau_t=1.0e-3, tau_r_deg=1.0, f_max=dict(grasp=60.0, carry=60.0, install=150.0),
                   criterion="install_pose"),
-    "task4": dict(tau_t=0.05, tau_r_deg=45.0, f_max=dict(grasp=150.0, carry=60.0, install=150.0),
+    "task4": dict(tau_t=0.05, tau_r_deg=45.0, f_max=dict(grasp=60.0, carry=60.0, install=150.0),
                   criterion="in_container"),
 }
 

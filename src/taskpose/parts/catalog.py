@@ -64,7 +64,8 @@ class FlangedPart:
     flange_size : (2,) float, x and y extent of a rectangular flange, or (diameter, diameter)
     flange_t : float, flange thickness
     corner_r : float, corner radius of a rectangular flange
-    boss_r : float, boss radius; boss_w : float, half distance between the flats (pad faces x = +-boss_w)
+    boss_r : float, boss radius; boss_w : float, half distance between the faces the pads touch
+        (x = +-boss_w); a round boss (boss_w = boss_r) has no wrench flats
     boss_h : float, boss height above the flange top
     pad_h : float, pad contact height centred on z = 0
     finger_gap : float, clearance between finger tip and flange top at the canonical grasp
@@ -142,23 +143,23 @@ class PlatePart:
 _SPECS = {
     "motor_cap_1": FlangedPart(
         name="motor_cap_1", flange="rect", flange_size=(0.110, 0.080), flange_t=0.008, corner_r=0.010,
-        boss_r=0.030, boss_w=0.022, boss_h=0.026, pad_h=0.012, finger_gap=0.0008,
-        pin_x=0.042, hole_r=0.0042, hole_chamfer=0.0006,
+        boss_r=0.022, boss_w=0.022, boss_h=0.026, pad_h=0.012, finger_gap=0.0002,
+        pin_x=0.042, hole_r=0.00415, hole_chamfer=0.00005,
         bolt_holes=tuple((sx * 0.042, sy * 0.028, 0.0033) for sx in (-1, 1) for sy in (-1, 1)),
-        bore_r=0.012, spigot_r=0.020, spigot_len=0.008, spigot_chamfer=0.0010),
+        bore_r=0.012, spigot_r=0.020, spigot_len=0.006, spigot_chamfer=0.0002),
     "motor_frame": FlangedPart(
         name="motor_frame", flange="rect", flange_size=(0.150, 0.104), flange_t=0.012, corner_r=0.008,
-        boss_r=0.040, boss_w=0.030, boss_h=0.034, pad_h=0.016, finger_gap=0.0016,
-        pin_x=0.060, hole_r=0.00525, hole_chamfer=0.0015,
+        boss_r=0.030, boss_w=0.030, boss_h=0.034, pad_h=0.016, finger_gap=0.0007,
+        pin_x=0.060, hole_r=0.00525, hole_chamfer=0.0009,
         bolt_holes=tuple((sx * 0.060, sy * 0.038, 0.0045) for sx in (-1, 1) for sy in (-1, 1)),
-        bore_r=0.022, ribs=True, spigot_r=0.030, spigot_len=0.010, spigot_chamfer=0.0012),
+        bore_r=0.022, ribs=True, spigot_r=0.030, spigot_len=0.005, spigot_chamfer=0.0002),
     "motor_cap_2": FlangedPart(
         name="motor_cap_2", flange="disc", flange_size=(0.120, 0.120), flange_t=0.010, corner_r=0.0,
-        boss_r=0.034, boss_w=0.025, boss_h=0.028, pad_h=0.014, finger_gap=0.0016,
-        pin_x=0.047, hole_r=0.0043, hole_chamfer=0.0020,
+        boss_r=0.025, boss_w=0.025, boss_h=0.028, pad_h=0.014, finger_gap=0.0011,
+        pin_x=0.047, hole_r=0.0042, hole_chamfer=0.0020,
         bolt_holes=tuple((0.050 * np.cos(a), 0.050 * np.sin(a), 0.0033)
                          for a in np.deg2rad([45, 135, 225, 315, 90, 270])),
-        bore_r=0.014, spigot_r=0.024, spigot_len=0.010, spigot_chamfer=0.0012),
+        bore_r=0.014, spigot_r=0.024, spigot_len=0.006, spigot_chamfer=0.00005),
     "faceplate": PlatePart(
         name="faceplate", size=(0.100, 0.150, 0.010),
         holes=((0.0, 0.035, 0.0080), (0.0, -0.045, 0.0050), (0.030, 0.000, 0.0050), (-0.030, 0.000, 0.0050)),

@@ -49,12 +49,12 @@ class BlockSpec:
 
 _BLOCKS = {
     # radial clearances 0.10-0.25 mm (diametral 0.2-0.5 mm), chamfered
-    "motor_cap_1": BlockSpec(bore_clearance=0.0001, bore_chamfer=0.0006, pin_r=0.0040, pin_height=0.010,
-                             pin_chamfer=0.0008),
-    "motor_frame": BlockSpec(bore_clearance=0.00015, bore_chamfer=0.0012, pin_r=0.0050, pin_height=0.012,
-                             pin_chamfer=0.0010, size=(0.20, 0.14, 0.06)),
-    "motor_cap_2": BlockSpec(bore_clearance=0.00015, bore_chamfer=0.0015, pin_r=0.0040, pin_height=0.012,
-                             pin_chamfer=0.0010),
+    "motor_cap_1": BlockSpec(bore_clearance=0.0001, bore_chamfer=0.0005, pin_r=0.0040, pin_height=0.0060,
+                             pin_chamfer=0.00005),
+    "motor_frame": BlockSpec(bore_clearance=0.00015, bore_chamfer=0.0010, pin_r=0.0050, pin_height=0.0050,
+                             pin_chamfer=0.0002, size=(0.20, 0.14, 0.06)),
+    "motor_cap_2": BlockSpec(bore_clearance=0.0001, bore_chamfer=0.00015, pin_r=0.0040, pin_height=0.0060,
+                             pin_chamfer=0.0006),
 }
 
 
@@ -78,7 +78,7 @@ def motor_block(name: str) -> list[ConvexPiece]:
     b = block_spec(name)
     sx, sy, sz = b.size
     r_bore = s.spigot_r + b.bore_clearance
-    depth = s.spigot_len + 0.004
+    depth = s.spigot_len + 0.002
     half = r_bore + b.bore_chamfer + 0.006
     pieces = [ConvexPiece(v, "bore") for v in
               square_hole_tile((0.0, 0.0), half, r_bore, -depth, 0.0, chamfer=b.bore_chamfer, chamfer_side="top",
@@ -125,7 +125,7 @@ def start_stand(name: str) -> list[ConvexPiece]:
 class ContainerSpec:
     """Task 4's open box (metres): inside extent, wall thickness, wall height above the floor."""
 
-    inner: tuple = (0.150, 0.200)
+    inner: tuple = (0.131, 0.178)
     wall: float = 0.006
     height: float = 0.06
     floor: float = 0.006

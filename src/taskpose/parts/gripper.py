@@ -48,6 +48,8 @@ class FingerSpec:
         through the two pads) or "flat" (a rubber plate over the finger face)
     pad_r : dome radius, or half height of a flat pad (m); pad_w : pad width along y (m)
     tip : finger tip below the TCP (m), so the tip is ``finger_gap`` above the flange top
+    tip_half_y : half width (y) of the finger's tip face; the finger tapers to it over ``tip_taper``
+        (a narrow tip clears the flange when the grasp is rotated about the closing axis)
     length : finger length from the housing's underside to the tip (m)
     thickness : finger thickness along x (m); width : along y (m)
     """
@@ -62,9 +64,12 @@ class FingerSpec:
     thickness: float = 0.010
     width: float = 0.022
     protrusion: float = 0.002
+    tip_half_y: float = 0.011
+    tip_taper: float = 0.004
 
 
-_MARGIN = {"motor_cap_1": 0.0092, "motor_frame": 0.0064, "motor_cap_2": 0.0092, "faceplate": 0.0088}
+_MARGIN = {"motor_cap_1": 0.0060, "motor_frame": 0.0038, "motor_cap_2": 0.0060, "faceplate": 0.0040}
+_TIP_HALF_Y = {"motor_cap_1": 0.0025, "motor_frame": 0.005, "motor_cap_2": 0.011, "faceplate": 0.050}
 
 
 def finger_spec(name: str) -> FingerSpec:
@@ -73,12 +78,12 @@ def finger_spec(name: str) -> FingerSpec:
     if isinstance(s, FlangedPart):
         above = s.top + 0.012  # housing underside 12 mm above the boss top
         tip = 0.5 * s.pad_h
-        return FingerSpec(w=s.boss_w, margin=_MARGIN[name], pad="dome", pad_r=0.5 * s.pad_h, pad_w=0.016,
-                          tip=tip, length=above + tip)
+        return FingerSpec(w=s.boss_w, margin=_MARGIN[name], pad="flat", pad_r=0.5 * s.pad_h, pad_w=0.016,
+                          tip=tip, length=above + tip, tip_half_y=_TIP_HALF_Y[name])
     above = s.top + 0.020
     tip = 0.018  # fingers reach below the plate, which sits on a narrower pedestal
-    return FingerSpec(w=0.5 * s.size[0], margin=_MARGIN[name], pad="flat", pad_r=0.010, pad_w=0.030,
-                      tip=tip, length=above + tip)
+    return FingerSpec(w=0.5 * s.size[0], margin=_MARGIN[name], pad="flat", pad_r=0.0095, pad_w=0.100,
+                      tip=tip, length=above + tip, width=0.100, tip_half_y=_TIP_HALF_Y[name], tip_taper=0.0)
 
 
 def tcp_offset(name: str, gripper: GripperSpec = PGN100) -> float:
@@ -108,7 +113,11 @@ def finger_pieces(name: str) -> tuple[list[ConvexPiece], dict]:
     x0, x1 = face - f.thickness, face
     z0, z1 = -f.tip, -f.tip + f.length
     y = 0.5 * f.width
-    body = ConvexPiece(convex_prism([[x0, -y], [x1, -y], [x1, y], [x0, y]], z0, z1), "finger")
+    zt = z0 + f.tip_taper
+    body = np.vstack([convex_prism([[x0, -y], [x1, -y], [x1, y], [x0, y]], zt, z1),
+                      convex_prism([[x0, -f.tip_half_y], [x1, -f.tip_half_y], [x1, f.tip_half_y], [x0, f.tip_half_y]],
+                                   z0, zt)])
+    body = ConvexPiece(body, "finger")
     if f.pad == "dome":
         pad = {"type": "sphere", "pos": (face + f.protrusion - f.pad_r, 0.0, 0.0), "size": (f.pad_r,)}
     else:

@@ -26,11 +26,15 @@ from ..parts.fixtures import CONTAINER, installed_offset
 from ..parts.gripper import PGN100, finger_spec, tcp_offset
 from ..sampling.setup import Check, SetupFault, StageOutcome
 from ..tasks import Task
-from .model import cell_layout, compile_model
+from .model import ARM_JOINTS, cell_layout, compile_model
 
 __all__ = ["MujocoCell", "CellOptions", "VERSION"]
 
 VERSION = "1"
+
+#: Part's underside above its seat when the jaws open (m): the program releases the part
+#: just above the block and lets it drop onto the chamfered spigot and pin.
+RELEASE_HEIGHT = {"motor_cap_1": 0.0042, "motor_frame": 0.0034, "motor_cap_2": 0.0042}
 
 
 def _trans(x=0.0, y=0.0, z=0.0):
@@ -75,9 +79,9 @@ class CellOptions:
     frames : camera frames averaged by DetectMarker; pixel_noise : grey levels (std)
     """
 
-    def __init__(self, *, release_height=0.004, drop_height=0.07, start_jitter=(0.002, 0.001, np.deg2rad(2.0)),
+    def __init__(self, *, release_height=None, drop_height=0.07, start_jitter=(0.0005, 0.0005, np.deg2rad(0.5)),
                  frames=3, pixel_noise=2.0, open_force=40.0, render=True):
-        self.release_height = release_height
+        self.release_height = release_height  # None: the part's own (RELEASE_HEIGHT)
         self.drop_height = drop_height
         self.start_jitter = np.asarray(start_jitter, dtype=np.float64)
         self.frames = int(frames)
@@ -114,15 +118,30 @@ class MujocoCell:
         self._ids = {
             "part": mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "part"),
             "hand": mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "hand"),
+            "arm": mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "hand"),
             "target": mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "target"),
             "ft": mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "ft"),
             "cam": mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "wrist_cam"),
         }
         self._qadr_part = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "part_free")]
-        self._qadr_wrist = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "wrist_free")]
         self._vadr_part = m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "part_free")]
         self._qadr_jaw = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "jaw_l")]
+        self._qadr_arm = np.array([m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j)]
+                                   for j in ARM_JOINTS])
+        self._cmd = np.zeros(6)  # arm joint targets: x, y, z, yaw, pitch, roll
         self.T_effector_tcp = _trans(z=-tcp_offset(self.part))
+        # part geoms the finger bodies may touch: only until the jaws have closed (see grasp_object)
+        from .model import GRIP
+
+        self._grip_bit = GRIP
+        part_geoms = np.flatnonzero(m.geom_bodyid == self._ids["part"])
+        self._tip_geoms = part_geoms[(m.geom_conaffinity[part_geoms] & GRIP) > 0]
+        self._tip_affinity = m.geom_conaffinity[self._tip_geoms].copy()
+        from ..parts.collision import part_collision
+
+        roles = {f"part_{k}": p.role for k, p in enumerate(part_collision(self.part))}
+        self._is_boss = np.array([roles.get(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g)), "") in
+                                  ("boss", "plate") for g in self._tip_geoms], dtype=bool)
         # hand-eye: the camera's pose in the effector (hand) frame, OpenCV axes (z forward, y down)
         T_e_cam = np.eye(4)
         T_e_cam[:3, :3] = _R_from_quat(m.cam_quat[self._ids["cam"]])
@@ -153,7 +172,8 @@ class MujocoCell:
         return T
 
     def effector_pose(self) -> np.ndarray:
-        d, i = self.data, self._ids["hand"]
+        """The arm's flange pose ``T_world_effector`` (what forward kinematics gives)."""
+        d, i = self.data, self._ids["arm"]
         T = np.eye(4)
         T[:3, :3] = d.xmat[i].reshape(3, 3)
         T[:3, 3] = d.xpos[i]
@@ -176,15 +196,18 @@ class MujocoCell:
         p = m_w - cam_off + np.array([0.0, 0.0, self.layout.camera_distance])
         return _trans(*p)
 
-    def _set_mocap(self, T):
-        self.data.mocap_pos[0] = T[:3, 3]
-        self.data.mocap_quat[0] = _quat_from_R(T[:3, :3])
+    def _set_arm(self, T):
+        """Place the arm exactly at effector pose ``T`` (joints and their targets)."""
+        self._cmd = _joints_from_pose(T)
+        self.data.qpos[self._qadr_arm] = self._cmd
+        self.data.ctrl[2:8] = self._cmd
 
     # ------------------------------------------------------------------ Setup protocol
     def reset(self, rng) -> None:
         mj, m, d = self._mj, self.model, self.data
         self._rng = np.random.default_rng(rng)
         mj.mj_resetData(m, d)
+        m.geom_conaffinity[self._tip_geoms] = self._tip_affinity
         j = self._rng.uniform(-1.0, 1.0, 3) * self.options.start_jitter
         T_part = self._start_pose(j)
         self._T_world_part_start = T_part
@@ -192,11 +215,8 @@ class MujocoCell:
         d.qpos[q:q + 3] = T_part[:3, 3]
         d.qpos[q + 3:q + 7] = _quat_from_R(T_part[:3, :3])
         T_obs = self._observation_effector(self._start_pose(np.zeros(3)))
-        w = self._qadr_wrist
-        d.qpos[w:w + 3] = T_obs[:3, 3]
-        d.qpos[w + 3:w + 7] = [1.0, 0.0, 0.0, 0.0]
-        self._set_mocap(T_obs)
-        d.ctrl[:] = -self.options.open_force
+        self._set_arm(T_obs)
+        d.ctrl[:2] = -self.options.open_force
         mj.mj_forward(m, d)
         self._hold(0.05)
         self._tare = self._force_world()
@@ -220,11 +240,16 @@ class MujocoCell:
         T_e = T_cmd @ se3.invert(self.T_effector_tcp)
         pre = _trans(z=0.04) @ T_e
         peak = 0.0
-        peak = max(peak, self._move(pre, 0.25))
+        peak = max(peak, self._move(pre, 0.35))
         peak = max(peak, self._move(T_e, 0.20))
         peak = max(peak, self._grip(close=True, duration=0.05, hold=0.28))
+        # Once the pads hold the part, the finger tips (0.3-1 mm above its flange) are out of
+        # play; their contacts would only add a rubber-creep artefact of the soft pad contacts.
+        m = self.model
+        m.geom_conaffinity[self._tip_geoms] = self._tip_affinity & ~self._grip_bit
+        m.geom_conaffinity[self._tip_geoms[self._is_boss]] = self._tip_affinity[self._is_boss]
         lift = _trans(z=0.05) @ T_e
-        peak = max(peak, self._move(lift, 0.20))
+        peak = max(peak, self._move(lift, 0.25))
         self._grasped = self._holding()
         return StageOutcome(forces={"grasp": peak}, dropped=not self._grasped)
 
@@ -239,20 +264,21 @@ class MujocoCell:
     def _install_tcp(self):
         if isinstance(self.spec, FlangedPart):
             T_world_model = self.T_world_target @ self.install_goal
-            return _trans(z=self.options.release_height) @ T_world_model
+            h = self.options.release_height
+            return _trans(z=RELEASE_HEIGHT[self.part] if h is None else h) @ T_world_model
         return self.T_world_target @ _trans(z=self.options.drop_height - self.spec.bottom)
 
     def install_object(self) -> StageOutcome:
         T_release = self._install_tcp() @ se3.invert(self.T_effector_tcp)
         above = _trans(z=0.05) @ T_release
-        carry = self._move(above, 0.40)
+        carry = self._move(above, 0.50)
         dropped = not self._holding()
         install = self._move(T_release, 0.30)
         install = max(install, self._grip(close=False, duration=0.05, hold=0.15))
-        install = max(install, self._move(above, 0.15))
+        install = max(install, self._move(above, 0.20))
         target_nominal = self.T_world_target @ self.install_goal if isinstance(self.spec, FlangedPart) else \
             self.T_world_target @ _trans(z=-self.spec.bottom)
-        install = max(install, self._move(self._observation_effector(target_nominal), 0.20, settle=0.05))
+        install = max(install, self._move(self._observation_effector(target_nominal), 0.35, settle=0.05))
         return StageOutcome(forces={"carry": carry, "install": install}, dropped=dropped)
 
     def installed_pose(self):
@@ -292,16 +318,15 @@ class MujocoCell:
         if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()) or np.abs(d.qvel).max() > 1e3:
             raise SetupFault("nan_state")
 
-    def _run(self, pos, quat, ctrl):
-        """Step with per-step mocap targets and jaw forces; return the peak tared |F| (N)."""
+    def _run(self, q, ctrl):
+        """Step with per-step arm joint targets (n, 6) and jaw forces (n,); return the peak tared |F| (N)."""
         mj, m, d = self._mj, self.model, self.data
-        n = len(pos)
+        n = len(q)
         f = np.empty((n, 3))
         R = np.empty((n, 9))
         sid = self._ids["ft"]
         for k in range(n):
-            d.mocap_pos[0] = pos[k]
-            d.mocap_quat[0] = quat[k]
+            d.ctrl[2:8] = q[k]
             d.ctrl[0] = ctrl[k]
             d.ctrl[1] = ctrl[k]
             mj.mj_step(m, d)
@@ -319,14 +344,12 @@ class MujocoCell:
     def _move(self, T_target, duration, settle=0.0):
         d = self.data
         n = max(1, int(round(duration / self.model.opt.timestep)))
-        p0 = d.mocap_pos[0].copy()
-        q0 = d.mocap_quat[0].copy()
-        q1 = _quat_from_R(T_target[:3, :3])
+        q0 = self._cmd.copy()
+        q1 = _joints_from_pose(T_target)
         s = _min_jerk(n)
-        pos = p0[None] + s[:, None] * (T_target[:3, 3] - p0)[None]
-        quat = _slerp(q0, q1, s)
-        ctrl = np.full(n, d.ctrl[0])
-        peak = self._run(pos, quat, ctrl)
+        q = q0[None] + s[:, None] * (q1 - q0)[None]
+        self._cmd = q1
+        peak = self._run(q, np.full(n, d.ctrl[0]))
         if settle > 0:
             peak = max(peak, self._hold(settle))
         return peak
@@ -334,7 +357,7 @@ class MujocoCell:
     def _hold(self, duration):
         d = self.data
         n = max(1, int(round(duration / self.model.opt.timestep)))
-        return self._run(np.repeat(d.mocap_pos[:1], n, 0), np.repeat(d.mocap_quat[:1], n, 0), np.full(n, d.ctrl[0]))
+        return self._run(np.repeat(self._cmd[None], n, 0), np.full(n, d.ctrl[0]))
 
     def _grip(self, close, duration, hold):
         """Ramp the jaw force (each jaw half the grip force) to closed or open, then hold."""
@@ -343,7 +366,7 @@ class MujocoCell:
         c0 = d.ctrl[0]
         c1 = 0.5 * PGN100.grip_force if close else -self.options.open_force
         ctrl = c0 + (c1 - c0) * np.arange(1, n + 1) / n
-        peak = self._run(np.repeat(d.mocap_pos[:1], n, 0), np.repeat(d.mocap_quat[:1], n, 0), ctrl)
+        peak = self._run(np.repeat(self._cmd[None], n, 0), ctrl)
         return max(peak, self._hold(hold))
 
     def _holding(self) -> bool:
@@ -378,6 +401,15 @@ class MujocoCell:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def _joints_from_pose(T):
+    """Arm joint values (x, y, z, yaw, pitch, roll) of effector pose T: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    R = T[:3, :3]
+    pitch = math.asin(-max(-1.0, min(1.0, R[2, 0])))
+    yaw = math.atan2(R[1, 0], R[0, 0])
+    roll = math.atan2(R[2, 1], R[2, 2])
+    return np.array([T[0, 3], T[1, 3], T[2, 3], yaw, pitch, roll])
 
 
 def _R_from_quat(q):

@@ -35,12 +35,12 @@ MARKER_TEXTURE_PIXELS = 256
 
 # Contact settings (DESIGN.md: stiff, penetration 0.02-0.1 mm at 20-160 N)
 _SOLREF_HARD = "0.002 1"
-_SOLIMP_HARD = "0.95 0.99 0.0002 0.5 2"
+_SOLIMP_HARD = "0.95 0.99 0.0005 0.5 2"
 _SOLREF_PAD = "0.002 1"
-_SOLIMP_PAD = "0.99 0.999 0.0002 0.5 2"
-# Rubber dome pads: Coulomb friction 1.0; a small torsional friction (patch radius ~0.2 mm)
+_SOLIMP_PAD = "0.9 0.95 0.001 0.5 2"
+# Rubber dome pads: Coulomb friction 1.0; a small torsional friction (patch radius ~1 mm)
 # holds the part against inertia but lets contacts swing it about the pad axis.
-_PAD_FRICTION = "1.0 0.0002 0.0001"
+_PAD_FRICTION = "1.0 0.001 0.0001"
 
 
 @dataclass(frozen=True)
@@ -97,6 +97,24 @@ _BITS = {  # role -> (contype, conaffinity)
 
 
 _FOOT_R = 0.002
+
+#: Servo stiffness of the arm: lateral (y, across the jaws; N/m), along x and z (N/m),
+#: rotational (N m/rad); damping near critical for the gripper's 1.85 kg.
+LATERAL_STIFFNESS = 1.0e5
+AXIAL_STIFFNESS = 2.0e6
+ROTATIONAL_STIFFNESS = 3.0e3
+ARM_JOINTS = ("arm_x", "arm_y", "arm_z", "arm_rz", "arm_ry", "arm_rx")
+
+
+def _arm_actuators():
+    out = []
+    for name in ARM_JOINTS:
+        kp = {"arm_x": AXIAL_STIFFNESS, "arm_y": LATERAL_STIFFNESS, "arm_z": AXIAL_STIFFNESS}.get(
+            name, ROTATIONAL_STIFFNESS)
+        inertia = 1.6 if name in ("arm_x", "arm_y", "arm_z") else 0.01
+        kv = 2.0 * np.sqrt(kp * inertia)
+        out.append(f'<position name="{name}" joint="{name}" kp="{kp:.6g}" kv="{kv:.6g}"/>')
+    return out
 
 
 def _feet(s):
@@ -221,7 +239,7 @@ def build_xml(part: str, layout: CellLayout | None = None) -> tuple[str, dict]:
                   *_pieces_xml("target_vis", target_pieces, [], vis, rgba=fix_rgba, reuse="target", visual=True),
                   '</body>']
 
-    # --- gripper: mocap arm, welded wrist, hand with force sensor, two jaws
+    # --- gripper: mocap arm, compliant flange, hand with force sensor, two jaws
     L = tcp_offset(part)
     hx, hy, hz = PGN100.housing
     fingers, pad = finger_pieces(part)
@@ -243,18 +261,28 @@ def build_xml(part: str, layout: CellLayout | None = None) -> tuple[str, dict]:
         body.append(f'<geom type="{ptype}" pos="{_fmt(pos)}" size="{_fmt(pad["size"])}" {vis} '
                     'rgba="0.1 0.1 0.1 1"/>')
         axis = f"{sign:g} 0 0"
+        # jaw, piston share and finger: 0.25 kg moving with each jaw (a body mass, so the wrist
+        # sensor sees its inertia; joint armature would not be)
         return [f'<body name="finger_{side}" pos="0 0 {-L:.6g}">',
+                f'<inertial pos="{sign * -(f.w + f.margin + 0.008):.6g} 0 {0.5 * f.length - f.tip:.6g}" mass="0.25" '
+                'diaginertia="1e-4 1e-4 3e-5"/>',
                 f'<joint name="jaw_{side}" type="slide" axis="{axis}" range="0 {PGN100.stroke:.6g}" '
-                f'damping="{PGN100.grip_force / 2 / PGN100.closing_speed:.6g}" armature="0.5"/>',
+                f'damping="{PGN100.grip_force / 2 / PGN100.closing_speed:.6g}" armature="0.001"/>',
                 *body, '</body>']
 
     cam_quat = _quat_about_x(layout.camera_tilt)
     gripper_xml = [
-        '<body name="arm" mocap="true" pos="0 0 0.5"/>',
-        '<body name="wrist" pos="0 0 0.5" gravcomp="1">',
-        '<freejoint name="wrist_free"/>',
-        '<inertial pos="0 0 0" mass="0.2" diaginertia="2e-4 2e-4 2e-4"/>',
-        '<body name="hand" gravcomp="1">',
+        # The arm: six position-servoed joints (x, y, z, then yaw, pitch, roll about the
+        # effector origin). Stiff like a UR5 under position control, except across the jaws
+        # (y), where the printed finger flange is compliant (like an RCC device), so chamfers
+        # can push the part sideways into its bore.
+        '<body name="arm" pos="0 0 0">',
+        *[f'<joint name="arm_{a}" type="slide" axis="{v}" armature="0.01"/>'
+          for a, v in (("x", "1 0 0"), ("y", "0 1 0"), ("z", "0 0 1"))],
+        *[f'<joint name="arm_r{a}" type="hinge" axis="{v}" armature="0.001"/>'
+          for a, v in (("z", "0 0 1"), ("y", "0 1 0"), ("x", "1 0 0"))],
+        '<inertial pos="0 0 0" mass="0.05" diaginertia="1e-5 1e-5 1e-5"/>',
+        '<body name="hand">',
         f'<inertial pos="0 0 {-hz / 2:.6g}" mass="{PGN100.mass:.6g}" diaginertia="1.2e-3 1.5e-3 1.2e-3"/>',
         '<site name="ft" pos="0 0 0"/>',
         f'<site name="tcp" pos="0 0 {-L:.6g}"/>',
@@ -289,12 +317,12 @@ def build_xml(part: str, layout: CellLayout | None = None) -> tuple[str, dict]:
     {chr(10).join(gripper_xml)}
   </worldbody>
   <equality>
-    <weld name="arm_weld" body1="arm" body2="wrist" solref="0.004 1" solimp="0.99 0.999 0.001"/>
     <joint name="jaw_sync" joint1="jaw_r" joint2="jaw_l" polycoef="0 1 0 0 0" solref="0.002 1"/>
   </equality>
   <actuator>
     <motor name="jaw_l" joint="jaw_l" ctrlrange="-{PGN100.grip_force:.6g} {PGN100.grip_force:.6g}"/>
     <motor name="jaw_r" joint="jaw_r" ctrlrange="-{PGN100.grip_force:.6g} {PGN100.grip_force:.6g}"/>
+    {chr(10).join(_arm_actuators())}
   </actuator>
   <sensor>
     <force name="ft_force" site="ft"/>
