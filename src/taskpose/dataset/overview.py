@@ -42,9 +42,13 @@ def summarize(ds) -> dict:
         if prov is not None and prov.is_file():
             provisional = bool(json.loads(prov.read_text()).get("provisional"))
         model = task.model_path()
-        tasks[name] = {"obj_id": task.obj_id, "part": task.part,
-                       "model": str(model.name) if model is not None and model.is_file() else None,
-                       "provisional": provisional}
+        if model is not None and model.is_file():
+            model = str(model.name)
+        elif hasattr(ds, "training_samples"):  # the authors' layout: fitted when first asked for
+            model = "fitted on demand from the released training samples"
+        else:
+            model = None
+        tasks[name] = {"obj_id": task.obj_id, "part": task.part, "model": model, "provisional": provisional}
     n_images = sum(len(ds.image_ids(s)) for s in ds.scene_ids)
     return {
         "root": str(ds.root), "objects": list(ds.obj_ids), "scenes": len(ds.scene_ids), "images": n_images,
