@@ -87,7 +87,7 @@ class GeometricConsistencyEstimator(CorrespondenceEstimator):
 
     Parameters
     ----------
-    gc_size : float or None, consistency threshold tau_GC in metres; None = the keypoint voxel
+    gc_size : float or None, consistency threshold tau_GC in metres; None = 2 x the keypoint voxel
     gc_threshold : int, minimum cluster size (a cluster needs more members than this)
     seed : int or None, RANSAC seed
     voxel, keypoint_voxel, support_radius, max_correspondences, describe_fn, match_fn : the feature stage

@@ -147,7 +147,7 @@ class HoughEstimator(CorrespondenceEstimator):
 
     Parameters
     ----------
-    bin_size : float or None, metres; None = the keypoint voxel
+    bin_size : float or None, metres; None = 2 x the keypoint voxel
     relative_threshold : float in (0, 1]
     interpolate : bool, trilinear votes (PCL's use_interpolation)
     max_peaks : int

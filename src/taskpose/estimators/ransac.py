@@ -21,7 +21,7 @@ class RansacEstimator(CorrespondenceEstimator):
     Parameters
     ----------
     n_ransac : int, maximum number of hypotheses (N_RANSAC)
-    d_ransac : float or None, inlier distance in metres (d_RANSAC); None = the keypoint voxel
+    d_ransac : float or None, inlier distance in metres (d_RANSAC); None = 2 x the keypoint voxel
     confidence : float or None
     seed : int or None
     voxel, keypoint_voxel, support_radius, max_correspondences, describe_fn, match_fn :
@@ -54,9 +54,16 @@ class RansacEstimator(CorrespondenceEstimator):
         return res.T, float(res.n_inliers), {"n_inliers": res.n_inliers, "iterations": res.iterations}
 
 
+DISTANCE_FACTOR = 2.0  # model and scene keypoints are sampled independently: a true match is off by ~1 voxel
+
+
 def _resolution(est) -> float:
-    """The keypoint spacing of a fitted estimator (metres): the scale of every distance threshold."""
+    """The default distance threshold of a fitted estimator (metres): 2 x the keypoint spacing.
+
+    Every distance threshold of the six methods defaults to it (d_RANSAC,
+    tau_GC, the Hough bin, the SI inlier distance).
+    """
     stage = getattr(est, "stage_", None)
     if stage is not None:
-        return float(stage["keypoint_voxel"])
-    return est.diameter_ / 30.0
+        return DISTANCE_FACTOR * float(stage["keypoint_voxel"])
+    return DISTANCE_FACTOR * est.diameter_ / 30.0

@@ -99,7 +99,7 @@ class SearchOfInliersEstimator(CorrespondenceEstimator):
     ----------
     k : int, local neighbourhood size
     n_samples : int, transformations sampled for the global vote
-    inlier_distance : float or None, metres; None = the keypoint voxel
+    inlier_distance : float or None, metres; None = 2 x the keypoint voxel
     seed : int or None
     voxel, keypoint_voxel, support_radius, max_correspondences, describe_fn, match_fn : the feature stage
 

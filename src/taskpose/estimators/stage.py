@@ -28,8 +28,10 @@ def stage_defaults(diameter: float, model_points: np.ndarray | None = None) -> d
     """Feature-stage parameters scaled to the object (metres).
 
     voxel = diameter / 100 (the paper: 0.5-1.0 mm for its parts), keypoint
-    voxel = diameter / 30 (the paper: 1000-3000 model keypoints), support
-    radius = 0.125 x minimal bounding-box diagonal of the model (the paper).
+    voxel = diameter / 30 (used when the describing function does not choose
+    one; ``taskpose.features.describe_cloud`` picks it for about 2000 model
+    keypoints, the paper's 1000-3000), support radius = 0.125 x minimal
+    bounding-box diagonal of the model (the paper).
     """
     if model_points is not None:
         try:
@@ -43,7 +45,7 @@ def stage_defaults(diameter: float, model_points: np.ndarray | None = None) -> d
     return {"voxel": diameter / 100.0, "keypoint_voxel": diameter / 30.0, "support_radius": radius}
 
 
-def describe(cloud: PointCloud, *, voxel: float, keypoint_voxel: float, support_radius: float,
+def describe(cloud: PointCloud, *, voxel: float, keypoint_voxel: float | None, support_radius: float,
              role: str, describe_fn=None):
     """``Features`` of a cloud through ``taskpose.features.describe_cloud`` (or ``describe_fn``).
 
@@ -53,8 +55,9 @@ def describe(cloud: PointCloud, *, voxel: float, keypoint_voxel: float, support_
     """
     if describe_fn is None:
         from ..features import describe_cloud as describe_fn
-    kwargs = {"voxel": voxel, "radius": support_radius, "keypoint_voxel": keypoint_voxel,
-              "role": role}
+    kwargs = {"voxel": voxel, "radius": support_radius, "role": role}
+    if keypoint_voxel is not None:
+        kwargs["keypoint_voxel"] = keypoint_voxel
     if role == "scene":
         kwargs["viewpoint"] = np.zeros(3)
     else:
@@ -105,8 +108,13 @@ class CorrespondenceEstimator(Estimator):
     def _fit(self, model: PointCloud) -> None:
         self._model_points = model.points
         self.stage_ = self._stage()
-        self.model_features_ = describe(model, role="model", describe_fn=getattr(self, "describe_fn", None),
-                                        **self.stage_)
+        kw = dict(self.stage_)
+        if getattr(self, "keypoint_voxel", None) is None:
+            kw["keypoint_voxel"] = None  # the feature stage picks it for ~2000 model keypoints (the paper)
+        self.model_features_ = describe(model, role="model", describe_fn=getattr(self, "describe_fn", None), **kw)
+        chosen = getattr(self.model_features_, "keypoint_voxel", None)
+        if kw["keypoint_voxel"] is None and chosen is not None and np.isfinite(chosen) and chosen > 0:
+            self.stage_["keypoint_voxel"] = float(chosen)  # scenes are sampled like the model
         valid = np.isfinite(np.asarray(self.model_features_.descriptors)).all(axis=1)
         if valid.sum() < self.min_correspondences:
             from ..errors import InputError

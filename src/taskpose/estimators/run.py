@@ -1,0 +1,286 @@
+"""Run one estimator over a dataset's targets and write the BOP results CSV, resumably.
+
+Rows are appended (and fsynced) as images finish, so an interrupted run
+resumes where it stopped: targets already in the results CSV or in its
+failures sidecar are not redone. The sidecar ``<out>.failures.csv`` keeps
+every image that got no pose, with the reason (too few model points, no
+valid depth, a plugin that raised or returned a non-rigid matrix, ...).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..files import append_durably
+from ..parallel import make_executor
+from ..se3 import is_rigid
+from .base import PoseEstimate, get_estimator
+
+__all__ = ["run_estimation", "RunSummary", "RESULTS_HEADER", "FAILURES_HEADER", "failures_path",
+           "format_result_row", "read_done", "estimate_target"]
+
+RESULTS_HEADER = ["scene_id", "im_id", "obj_id", "score", "R", "t", "time"]
+FAILURES_HEADER = ["scene_id", "im_id", "obj_id", "reason", "time"]
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """What ``run_estimation`` did: ``estimated`` new poses, ``failed`` new failures, ``skipped`` done before."""
+
+    out: Path
+    failures: Path
+    estimated: int
+    failed: int
+    skipped: int
+
+
+def failures_path(out_csv) -> Path:
+    """The failures sidecar of a results CSV: ``results.csv`` -> ``results.failures.csv``."""
+    out = Path(out_csv)
+    return out.with_name(out.stem + ".failures.csv")
+
+
+def format_result_row(scene_id: int, im_id: int, obj_id: int, score: float, T_sensor_model, time_s: float) -> str:
+    """One BOP results line: R row-major (9 values), t in millimetres (3 values), time in seconds."""
+    T = np.asarray(T_sensor_model, dtype=np.float64)
+    R = " ".join(f"{v:.9g}" for v in T[:3, :3].ravel())
+    t = " ".join(f"{v * 1000.0:.6f}" for v in T[:3, 3])
+    return f"{int(scene_id)},{int(im_id)},{int(obj_id)},{float(score):.6g},{R},{t},{float(time_s):.4f}\n"
+
+
+def _read_keys(path: Path, header: list[str]) -> set:
+    keys = set()
+    if not path.is_file() or path.stat().st_size == 0:
+        return keys
+    with open(path, newline="") as fh:
+        reader = csv.reader(fh)
+        first = next(reader, None)
+        if first is None:
+            return keys
+        if [c.strip() for c in first] != header:
+            raise InputError(f"expected the header {','.join(header)}, got {','.join(first)}", path=path, row=1)
+        for k, row in enumerate(reader, start=2):
+            if not row:
+                continue
+            try:
+                keys.add((int(row[0]), int(row[1]), int(row[2])))
+            except (ValueError, IndexError):
+                # a half-written last line of a crashed run: ignored, the target is redone
+                continue
+    return keys
+
+
+def read_done(out_csv) -> set:
+    """(scene_id, im_id, obj_id) of the targets with a result or a recorded failure."""
+    out = Path(out_csv)
+    return _read_keys(out, RESULTS_HEADER) | _read_keys(failures_path(out), FAILURES_HEADER)
+
+
+def _open_append(path: Path, header: list[str]):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    new = not path.is_file() or path.stat().st_size == 0
+    fh = open(path, "a+", newline="")
+    if not new:
+        fh.seek(0, 2)
+        fh.seek(fh.tell() - 1)
+        if fh.read(1) != "\n":  # a crashed run left half a line: close it so it is skipped on read
+            append_durably(fh, "\n")
+    else:
+        append_durably(fh, ",".join(header) + "\n")
+    return fh
+
+
+def _clean(reason: str) -> str:
+    return " ".join(str(reason).replace(",", ";").split())[:500]
+
+
+# ---------------------------------------------------------------- worker side
+_DATASETS: dict = {}
+_ESTIMATORS: dict = {}
+
+
+def _dataset(root, split):
+    key = (str(root), split)
+    if key not in _DATASETS:
+        from ..dataset import load_dataset
+        _DATASETS[key] = load_dataset(root, split) if split else load_dataset(root)
+    return _DATASETS[key]
+
+
+def _fitted(dataset, method: str, params: dict, obj_id: int):
+    """The estimator fitted on ``obj_id``, fitted once per process; an exception is cached too."""
+    key = (id(dataset), method, json.dumps(params, sort_keys=True, default=repr), int(obj_id))
+    if key not in _ESTIMATORS:
+        try:
+            est = get_estimator(method, **params)
+            info = dataset.model_info(obj_id)
+            est.fit(dataset.model_cloud(obj_id), diameter=info.get("diameter"), obj_id=int(obj_id),
+                    symmetries=info.get("symmetries_discrete"))
+            _ESTIMATORS[key] = (est, None)
+        except Exception as exc:  # noqa: BLE001 - any failure of a method or plugin is recorded
+            _ESTIMATORS[key] = (None, f"fit failed: {type(exc).__name__}: {exc}")
+    return _ESTIMATORS[key]
+
+
+def _scene(dataset, scene_id: int, im_id: int, obj_id: int, crop_to_mask: bool):
+    if not crop_to_mask:
+        return dataset.scene_cloud(scene_id, im_id)
+    mask = None
+    for k, g in enumerate(dataset.gt(scene_id, im_id)):
+        if g.obj_id == obj_id:
+            m = dataset.mask_visib(scene_id, im_id, k)
+            mask = m if mask is None else (mask | m)
+    if mask is None:
+        raise InputError(f"crop_to_mask: no ground truth of object {obj_id} in image {im_id} of scene {scene_id}")
+    return dataset.scene_cloud(scene_id, im_id, mask=mask)
+
+
+def estimate_target(dataset, method: str, params: dict, scene_id: int, im_id: int, obj_id: int, *,
+                    refine=None, crop_to_mask: bool = False) -> tuple[str, tuple]:
+    """Estimate one target; returns ``("ok", (score, T, time_s))`` or ``("failed", (reason, time_s))``."""
+    t0 = time.perf_counter()
+    est, err = _fitted(dataset, method, params, obj_id)
+    if est is None:
+        return "failed", (err, 0.0)
+    try:
+        scene = _scene(dataset, scene_id, im_id, obj_id, crop_to_mask)
+        t0 = time.perf_counter()
+        if len(scene) == 0:
+            return "failed", ("scene has no valid depth", time.perf_counter() - t0)
+        result = est.estimate(scene)
+    except Exception as exc:  # noqa: BLE001
+        return "failed", (f"{type(exc).__name__}: {exc}", time.perf_counter() - t0)
+    if not isinstance(result, PoseEstimate):  # a plugin may return a bare (4, 4) matrix
+        try:
+            result = PoseEstimate(np.asarray(result, dtype=np.float64), 1.0, time.perf_counter() - t0)
+        except (TypeError, ValueError) as exc:
+            return "failed", (f"estimator returned {type(result).__name__}: {exc}", time.perf_counter() - t0)
+    elapsed = result.time_s if result.time_s > 0 else time.perf_counter() - t0
+    if result.T_sensor_model is None or result.failure:
+        return "failed", (result.failure or "no pose", elapsed)
+    T = np.asarray(result.T_sensor_model, dtype=np.float64)
+    if T.shape != (4, 4) or not bool(is_rigid(T, atol=1e-4)):
+        return "failed", (f"estimator returned a non-rigid matrix (shape {T.shape})", elapsed)
+    if refine is not None:
+        from .refine import get_refiner
+        t1 = time.perf_counter()
+        try:
+            voxel = getattr(est, "stage_", {}).get("voxel") or est.diameter_ / 100.0
+            T, _, _ = get_refiner(refine)(T, dataset.model_cloud(obj_id), scene, voxel=voxel)
+        except Exception as exc:  # noqa: BLE001
+            return "failed", (f"refinement failed: {type(exc).__name__}: {exc}", elapsed)
+        elapsed += time.perf_counter() - t1
+    return "ok", (float(result.score), T, float(elapsed))
+
+
+def _work(job: dict):
+    ds = _dataset(job["root"], job["split"])
+    return estimate_target(ds, job["method"], job["params"], job["scene_id"], job["im_id"], job["obj_id"],
+                           refine=job["refine"], crop_to_mask=job["crop_to_mask"])
+
+
+# ---------------------------------------------------------------- driver
+def _targets(dataset, targets):
+    if targets is None:
+        return dataset.targets()
+    if isinstance(targets, (str, Path)):
+        from ..dataset.bop import Target, read_json
+        rows = read_json(targets, "targets file")
+        try:
+            return [Target(int(r["scene_id"]), int(r["im_id"]), int(r["obj_id"]), int(r.get("inst_count", 1)),
+                           r.get("task"), r.get("setting")) for r in rows]
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(f"bad target ({exc!r})", path=targets) from None
+    return list(targets)
+
+
+def run_estimation(dataset, method: str, out_csv, targets=None, workers: int | None = None, refine=None,
+                   crop_to_mask: bool = False, params: dict | None = None) -> RunSummary:
+    """Estimate every target with one method; write the BOP results CSV (resumable).
+
+    Parameters
+    ----------
+    dataset : BopDataset (or the authors' layout) or a path to one
+    method : registry name (``ransac nnsr hg st gc si ppf fpfh``, plugins) or ``module:Class``
+    out_csv : path of the results CSV ``scene_id,im_id,obj_id,score,R,t,time``
+        (R row-major, t in mm, time in s); failures go to ``failures_path(out_csv)``
+    targets : None (the dataset's targets), a list of ``Target``, or a BOP targets JSON path
+    workers : processes (None = every core, 1 = in process)
+    refine : None or "icp" (ICP after the method, any method)
+    crop_to_mask : restrict the scene to the visible ground-truth mask of the object
+        (factors detection out; the paper uses the whole image)
+    params : estimator constructor parameters
+
+    One pose per target (the method's best), also when ``inst_count > 1``.
+    Each worker fits the estimator once per object and keeps it.
+
+    Returns
+    -------
+    RunSummary
+    """
+    params = dict(params or {})
+    if refine is not None:
+        from .refine import get_refiner
+        get_refiner(refine)  # fail early on an unknown name
+    from .base import estimator_class
+    estimator_class(method)  # fail early on an unknown method
+    if isinstance(dataset, (str, Path)):
+        from ..dataset import load_dataset
+        dataset = load_dataset(dataset)
+    out = Path(out_csv)
+    fail_path = failures_path(out)
+    todo_all = _targets(dataset, targets)
+    done = read_done(out)
+    todo = [t for t in todo_all if (t.scene_id, t.im_id, t.obj_id) not in done]
+    todo.sort(key=lambda t: (t.obj_id, t.scene_id, t.im_id))  # a worker meets each object in a run of images
+    skipped = len(todo_all) - len(todo)
+    n_ok = n_failed = 0
+    res_fh = _open_append(out, RESULTS_HEADER)
+    fail_fh = _open_append(fail_path, FAILURES_HEADER)
+    try:
+        if workers is not None and int(workers) <= 1 or len(todo) <= 1:
+            ex = make_executor(1)
+            fn = _InProcess(dataset, method, params, refine, crop_to_mask)
+            items = todo
+        else:
+            ex = make_executor(workers)
+            fn = _work
+            root = getattr(dataset, "root", None)
+            split = getattr(dataset, "split", None)
+            items = [{"root": str(root), "split": split, "method": method, "params": params,
+                      "scene_id": t.scene_id, "im_id": t.im_id, "obj_id": t.obj_id, "refine": refine,
+                      "crop_to_mask": crop_to_mask} for t in todo]
+        with ex:
+            for index, (status, payload) in ex.map(fn, items, chunksize=1, desc=f"estimate {method}",
+                                                    total=len(items)):
+                t = todo[index]
+                if status == "ok":
+                    score, T, elapsed = payload
+                    append_durably(res_fh, format_result_row(t.scene_id, t.im_id, t.obj_id, score, T, elapsed))
+                    n_ok += 1
+                else:
+                    reason, elapsed = payload
+                    append_durably(fail_fh, f"{t.scene_id},{t.im_id},{t.obj_id},{_clean(reason)},{elapsed:.4f}\n")
+                    n_failed += 1
+    finally:
+        res_fh.close()
+        fail_fh.close()
+    return RunSummary(out, fail_path, n_ok, n_failed, skipped)
+
+
+class _InProcess:
+    """The work function of an in-process run: uses the caller's dataset object."""
+
+    def __init__(self, dataset, method, params, refine, crop_to_mask):
+        self.dataset, self.method, self.params = dataset, method, params
+        self.refine, self.crop_to_mask = refine, crop_to_mask
+
+    def __call__(self, t):
+        return estimate_target(self.dataset, self.method, self.params, t.scene_id, t.im_id, t.obj_id,
+                               refine=self.refine, crop_to_mask=self.crop_to_mask)
