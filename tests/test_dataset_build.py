@@ -203,3 +203,15 @@ def test_cli_info_and_show(clean, tmp_path, capsys):
     raw = load_dataset(clean).rgb(1, 0)
     assert np.abs(img[:, :, ::-1].astype(int) - raw).max() > 50  # the overlay changed the image
     assert main(["dataset", "info", str(tmp_path / "missing")]) == 2
+
+
+def test_cli_build(tmp_path, task_models, capsys):
+    out = tmp_path / "ds"
+    args = ["dataset", "build", "-o", str(out), "--images-per-setting", "1", "--parts", "faceplate",
+            "--model-views", "4", "--workers", "1", "--task-models", str(task_models), "--seed", "3"]
+    assert main(args) == 0
+    assert "3 images, 3 targets" in capsys.readouterr().out
+    assert (out / "dataset_info.json").is_file()
+    assert main(args) == 0  # complete: reused
+    assert main(["dataset", "build", "-o", str(tmp_path / "x"), "--parts", "gearbox"]) == 2
+    assert "unknown parts" in capsys.readouterr().err

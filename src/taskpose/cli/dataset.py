@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import json
 
+from ._common import add_executor_args, executor_from_args
+
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser("dataset", help="build, summarise or view the benchmark dataset (BOP format)")
@@ -14,12 +16,11 @@ def register(subparsers) -> None:
     b.add_argument("--images-per-setting", type=int, default=50, metavar="K",
                    help="images per part and setting (single, multi, occ); default 50, the paper's")
     b.add_argument("--seed", type=int, default=0)
-    b.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="local worker processes (default: every core; 1 = in process)")
     b.add_argument("--task-models", default=None, metavar="DIR",
                    help="folder of fitted task models <task>.npz (default: the ones shipped with taskpose)")
     b.add_argument("--parts", default=None, help="comma-separated part names (default: all four)")
     b.add_argument("--model-views", type=int, default=48, help="views fused into each point-cloud model")
+    add_executor_args(b)
     b.set_defaults(func=run_build)
 
     i = sub.add_parser("info", help="counts, settings, visible fractions and tasks of a dataset")
@@ -39,8 +40,10 @@ def run_build(args) -> int:
     from ..dataset.build import build_dataset
 
     parts = [p.strip() for p in args.parts.split(",")] if args.parts else None
-    info = build_dataset(args.out, images_per_setting=args.images_per_setting, seed=args.seed, workers=args.workers,
-                         task_models=args.task_models, parts=parts, model_views=args.model_views)
+    with executor_from_args(args) as executor:
+        info = build_dataset(args.out, images_per_setting=args.images_per_setting, seed=args.seed,
+                             task_models=args.task_models, parts=parts, model_views=args.model_views,
+                             executor=executor)
     print(f"dataset: {info['n_images']} images, {info['n_targets']} targets in {args.out}"
           + (f" ({info['build_seconds']} s)" if "build_seconds" in info else ""))
     if info.get("provisional_task_models"):
