@@ -17,11 +17,17 @@ bandwidth ``h`` by :func:`plan_axes`:
     Δ wrapped into [-π, π), then the copies j = ±1, ±2, ... added until one
     weighs less than 1e-12 of the main term (the rest are smaller still).
 ``FOURIER``
-    for h > ``H_FOURIER`` the theta-series form of the same sum,
-    Σ_j exp(-(Δ+2πj)²/(2h²)) ∝ 1 + 2 Σ_k exp(-k²h²/2) cos(kΔ), truncated where
-    its terms fall below 1e-17: exact and fast when many copies overlap.
+    for h > ``H_FOURIER``, where many copies overlap: the theta-series form of
+    the same sum, Σ_j exp(-(Δ+2πj)²/(2h²)) ∝ 1 + 2 Σ_k exp(-k²h²/2) cos(kΔ),
+    truncated where its terms fall below 1e-17 (scalar kernels), or the direct
+    sum over j = 0, ±1, ..., ±13 (vectorised kernels; see ``_wrap_axis``).
 ``CONST``
     for h >= ``H_CONST`` that series is 1 to double precision: the axis drops out.
+
+Three compiled variants sum the pairs: ``plain`` (every axis PLAIN or CONST:
+one exponential per pair), ``wrapped`` (rotations with their copies, two more
+exponentials per rotation axis, the copies beyond ±1 by recurrence) and a
+scalar ``general`` one (any forms; used by the neighbour-grid kernels).
 
 The LOO kernels also return the derivatives of every sum with respect to the
 log-bandwidths, computed in the same pass, for the L-BFGS bandwidth search.
@@ -345,14 +351,16 @@ def _predict_general(Xq, X, npos, h, modes, coef, out):
 
 
 @nb.njit(inline="always", **_NB)
-def _wrap_axis(d, inv, tt, c):
-    """One rotation axis with copies j = 0, ±1, ±2 (enough for h <= H_FOURIER), branch-free.
+def _wrap_axis(d, inv, tt, c, wide):
+    """One rotation axis summed over its copies j = 0, ±1, ..., ±J, branch-free inside.
 
     d is wrapped into [-π, π]; u = d/h, T = 2π/h; the copy j weighs
-    exp(-(2ujT + j²T²)/2) relative to the main term, so with r1 = exp(-uT - T²/2),
-    r2 = exp(uT - T²/2) (both in [e^(-T²), 1]) the copies ±2 are c·r1², c·r2², c = e^(-T²).
-    At h <= 2 the first dropped copy (±3) weighs < 1.4e-13 of the main term.
-    Returns (u², S, g) with S the copy factor and g = ∂log/∂log h.
+    w_j = exp(-(2ujT + j²T²)/2) relative to the main term, so with
+    r1 = exp(-uT - T²/2), r2 = exp(uT - T²/2) (both in [e^(-T²), 1]) the next ones
+    follow by w_(j+1) = w_j · r · c^j, c = e^(-T²): two exponentials per axis.
+    J = 2 covers h <= H_FOURIER (the first dropped copy, ±3, weighs < 1.4e-13 of
+    the main term); ``wide`` takes J = 13, which covers h < H_CONST the same way.
+    Returns (u², S, g): the main-term exponent, the copy factor, ∂log/∂log h.
     """
     d = d - _TWO_PI * np.rint(d * (1.0 / _TWO_PI))
     u = d * inv
@@ -360,16 +368,29 @@ def _wrap_axis(d, inv, tt, c):
     half = 0.5 * tt * tt
     r1 = _exp_neg(-ut - half)
     r2 = _exp_neg(ut - half)
-    r3 = c * r1 * r1
-    r4 = c * r2 * r2
-    s = 1.0 + r1 + r2 + r3 + r4
     a = u * u
-    g = (a + r1 * (u + tt) ** 2 + r2 * (u - tt) ** 2 + r3 * (u + 2 * tt) ** 2 + r4 * (u - 2 * tt) ** 2) / s
-    return a, s, g
+    s = 1.0 + r1 + r2
+    g = a + r1 * (u + tt) ** 2 + r2 * (u - tt) ** 2
+    if wide:
+        wp = r1
+        wn = r2
+        cj = 1.0
+        for j in range(2, 14):
+            cj *= c
+            wp *= r1 * cj
+            wn *= r2 * cj
+            s += wp + wn
+            g += wp * (u + j * tt) ** 2 + wn * (u - j * tt) ** 2
+    else:
+        r3 = c * r1 * r1
+        r4 = c * r2 * r2
+        s += r3 + r4
+        g += r3 * (u + 2 * tt) ** 2 + r4 * (u - 2 * tt) ** 2
+    return a, s, g / s
 
 
 @nb.njit(inline="always", **_NB)
-def _acc7w(Z, R, lo, hi, z0, z1, z2, x3, x4, x5, inv, tt, cc):
+def _acc7w(Z, R, lo, hi, z0, z1, z2, x3, x4, x5, inv, tt, cc, wide):
     s = 0.0
     g0 = 0.0
     g1 = 0.0
@@ -384,9 +405,9 @@ def _acc7w(Z, R, lo, hi, z0, z1, z2, x3, x4, x5, inv, tt, cc):
         a0 = u0 * u0
         a1 = u1 * u1
         a2 = u2 * u2
-        a3, s3, e3 = _wrap_axis(R[0, j] - x3, inv[0], tt[0], cc[0])
-        a4, s4, e4 = _wrap_axis(R[1, j] - x4, inv[1], tt[1], cc[1])
-        a5, s5, e5 = _wrap_axis(R[2, j] - x5, inv[2], tt[2], cc[2])
+        a3, s3, e3 = _wrap_axis(R[0, j] - x3, inv[0], tt[0], cc[0], wide)
+        a4, s4, e4 = _wrap_axis(R[1, j] - x4, inv[1], tt[1], cc[1], wide)
+        a5, s5, e5 = _wrap_axis(R[2, j] - x5, inv[2], tt[2], cc[2], wide)
         w = _exp_neg(-0.5 * (a0 + a1 + a2 + a3 + a4 + a5)) * (s3 * s4 * s5)
         s += w
         g0 += w * a0
@@ -399,7 +420,7 @@ def _acc7w(Z, R, lo, hi, z0, z1, z2, x3, x4, x5, inv, tt, cc):
 
 
 @nb.njit(parallel=True, **_NB)
-def _loo_wrapped(Z, R, npos, rows, inv, tt, cc, out):
+def _loo_wrapped(Z, R, npos, rows, inv, tt, cc, wide, out):
     """LOO sums, rotations with their ±1, ±2 copies (modes PLAIN, WRAP, CONST), vectorised.
 
     Z (3, N) scaled translations; R (3, N) raw rotations; positives first.
@@ -409,32 +430,32 @@ def _loo_wrapped(Z, R, npos, rows, inv, tt, cc, out):
         i = rows[r]
         z0, z1, z2, x3, x4, x5 = Z[0, i], Z[1, i], Z[2, i], R[0, i], R[1, i], R[2, i]
         if i < npos:
-            a = _acc7w(Z, R, 0, i, z0, z1, z2, x3, x4, x5, inv, tt, cc)
-            b = _acc7w(Z, R, i + 1, npos, z0, z1, z2, x3, x4, x5, inv, tt, cc)
-            c = _acc7w(Z, R, npos, n, z0, z1, z2, x3, x4, x5, inv, tt, cc)
+            a = _acc7w(Z, R, 0, i, z0, z1, z2, x3, x4, x5, inv, tt, cc, wide)
+            b = _acc7w(Z, R, i + 1, npos, z0, z1, z2, x3, x4, x5, inv, tt, cc, wide)
+            c = _acc7w(Z, R, npos, n, z0, z1, z2, x3, x4, x5, inv, tt, cc, wide)
             for k in range(7):
                 out[r, k] = a[k] + b[k]
                 out[r, 7 + k] = c[k]
         else:
-            a = _acc7w(Z, R, 0, npos, z0, z1, z2, x3, x4, x5, inv, tt, cc)
-            b = _acc7w(Z, R, npos, i, z0, z1, z2, x3, x4, x5, inv, tt, cc)
-            c = _acc7w(Z, R, i + 1, n, z0, z1, z2, x3, x4, x5, inv, tt, cc)
+            a = _acc7w(Z, R, 0, npos, z0, z1, z2, x3, x4, x5, inv, tt, cc, wide)
+            b = _acc7w(Z, R, npos, i, z0, z1, z2, x3, x4, x5, inv, tt, cc, wide)
+            c = _acc7w(Z, R, i + 1, n, z0, z1, z2, x3, x4, x5, inv, tt, cc, wide)
             for k in range(7):
                 out[r, k] = a[k]
                 out[r, 7 + k] = b[k] + c[k]
 
 
 @nb.njit(inline="always", **_NB)
-def _acc2w(Z, R, lo, hi, z0, z1, z2, x3, x4, x5, inv, tt, cc):
+def _acc2w(Z, R, lo, hi, z0, z1, z2, x3, x4, x5, inv, tt, cc, wide):
     s = 0.0
     s2 = 0.0
     for j in range(lo, hi):
         u0 = Z[0, j] - z0
         u1 = Z[1, j] - z1
         u2 = Z[2, j] - z2
-        a3, s3, e3 = _wrap_axis(R[0, j] - x3, inv[0], tt[0], cc[0])
-        a4, s4, e4 = _wrap_axis(R[1, j] - x4, inv[1], tt[1], cc[1])
-        a5, s5, e5 = _wrap_axis(R[2, j] - x5, inv[2], tt[2], cc[2])
+        a3, s3, e3 = _wrap_axis(R[0, j] - x3, inv[0], tt[0], cc[0], wide)
+        a4, s4, e4 = _wrap_axis(R[1, j] - x4, inv[1], tt[1], cc[1], wide)
+        a5, s5, e5 = _wrap_axis(R[2, j] - x5, inv[2], tt[2], cc[2], wide)
         w = _exp_neg(-0.5 * (u0 * u0 + u1 * u1 + u2 * u2 + a3 + a4 + a5)) * (s3 * s4 * s5)
         s += w
         s2 += w * w
@@ -442,12 +463,12 @@ def _acc2w(Z, R, lo, hi, z0, z1, z2, x3, x4, x5, inv, tt, cc):
 
 
 @nb.njit(parallel=True, **_NB)
-def _predict_wrapped(Zq, Rq, Z, R, npos, inv, tt, cc, out):
+def _predict_wrapped(Zq, Rq, Z, R, npos, inv, tt, cc, wide, out):
     n = Z.shape[1]
     for i in nb.prange(Zq.shape[1]):
         z0, z1, z2, x3, x4, x5 = Zq[0, i], Zq[1, i], Zq[2, i], Rq[0, i], Rq[1, i], Rq[2, i]
-        sp, sp2 = _acc2w(Z, R, 0, npos, z0, z1, z2, x3, x4, x5, inv, tt, cc)
-        sn, sn2 = _acc2w(Z, R, npos, n, z0, z1, z2, x3, x4, x5, inv, tt, cc)
+        sp, sp2 = _acc2w(Z, R, 0, npos, z0, z1, z2, x3, x4, x5, inv, tt, cc, wide)
+        sn, sn2 = _acc2w(Z, R, npos, n, z0, z1, z2, x3, x4, x5, inv, tt, cc, wide)
         # the constant factor 5 per CONST axis cancels in p, but not in Σw² / (Σw)²: both scale alike
         out[i, 0] = sp
         out[i, 1] = sn
@@ -465,7 +486,11 @@ def _wrapped_args(theta, h, modes):
 
 
 def _uses_wrapped(modes):
-    return not np.any(modes == FOURIER)
+    return True     # FOURIER axes (h < H_CONST) are summed with 13 copies: see _wrap_axis
+
+
+def _wide(h, modes):
+    return bool(np.any((modes[3:] != CONST) & (h[3:] > H_FOURIER)))
 
 
 def _span(*arrays):
@@ -504,7 +529,7 @@ def loo_sums(theta, npos, h, rows=None):
         _loo_plain(_scaled(theta, h, modes), int(npos), rows, out)
     elif _uses_wrapped(modes):
         Z, R, inv, tt, cc = _wrapped_args(theta, h, modes)
-        _loo_wrapped(Z, R, int(npos), rows, inv, tt, cc, out)
+        _loo_wrapped(Z, R, int(npos), rows, inv, tt, cc, _wide(h, modes), out)
     else:
         _loo_general(np.ascontiguousarray(theta.T), int(npos), rows, h, modes, _fourier_coefs(h, modes), out)
     return out, modes
@@ -533,7 +558,7 @@ def predict_sums(query, theta, npos, h):
     elif _uses_wrapped(modes):
         Zq, Rq, inv, tt, cc = _wrapped_args(query, h, modes)
         Z, R, *_ = _wrapped_args(theta, h, modes)
-        _predict_wrapped(Zq, Rq, Z, R, int(npos), inv, tt, cc, out)
+        _predict_wrapped(Zq, Rq, Z, R, int(npos), inv, tt, cc, _wide(h, modes), out)
     else:
         _predict_general(np.ascontiguousarray(query.T), np.ascontiguousarray(theta.T), int(npos), h,
                          modes, _fourier_coefs(h, modes), out)

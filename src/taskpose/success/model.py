@@ -8,6 +8,13 @@ total leave-one-out log-likelihood of the samples jointly over its six
 components (paper, LOO cross-validation), by L-BFGS-B on log h with the
 analytic gradient, from Scott's rule. Beyond the sampling limits the task
 always fails (paper Sec. 3.2), so p = 0 there.
+
+Search domain: log h within [1e-4, 100] x the range of each axis; a rotation
+whose range is below a tenth of the largest bandwidth needing no 2π copy
+(about 0.8 rad for Table 1 limits) is searched only up to that bandwidth,
+which is flat across its data. Above 10,000 samples the search starts from
+the optimum on a random 10,000-sample subset, shrunk by (10^4/N)^(1/(d+4)).
+Any bandwidth can still be given and is evaluated exactly.
 """
 from __future__ import annotations
 
@@ -33,6 +40,7 @@ FORMAT_VERSION = 1
 P_CLIP = 1e-12          # p is clipped to [P_CLIP, 1 - P_CLIP] inside the log-likelihood
 LOCAL_AUTO_N = 20_000   # neighbors="auto" uses the kernel's locality above this many samples
 WARM_START_N = 10_000   # above this many samples the search starts from a subset's optimum
+FTOL_NATS = 1e-3        # the search stops when an iteration gains less than this total LOO log-likelihood
 
 
 def check_theta(theta, name="theta", source=None) -> np.ndarray:
@@ -129,7 +137,10 @@ class SuccessModel:
     limits_ : (6, 2) float
     limits_from_data_ : bool
     theta_ : (N, 6) float, y_ : (N,) int8, the samples
-    fit_info_ : dict, objective (total LOO log-likelihood), n_iter, n_eval, time_s, ...
+    fit_info_ : dict
+        objective (total LOO log-likelihood), n_iter, n_eval, time_s, converged,
+        start_bandwidth, warm_start, at_upper_bound, loo_underflow (samples whose
+        LOO weights all underflowed: p_LOO = 0 there), method ("exact"/"local")
     metadata_ : dict, provenance written into the model file
     last_underflow_ : int, queries of the last predict_proba where every weight underflowed (p = 0)
     cutoff_effect_ : dict or None, measured effect of the local cut-off on p
@@ -203,8 +214,9 @@ class SuccessModel:
         t0 = time.perf_counter()
         if self.bandwidth is not None:
             self.bandwidth_ = check_bandwidth(self.bandwidth)
-            obj = self.loo_log_likelihood(self.bandwidth_)
-            info = dict(searched=False, n_iter=0, n_eval=1, converged=True, message="bandwidth given")
+            obj, _, _, under, _ = self._loo_terms(self.bandwidth_)
+            info = dict(searched=False, n_iter=0, n_eval=1, converged=True, message="bandwidth given",
+                        loo_underflow=under)
         else:
             self.bandwidth_, obj, info = self._search(callback)
         info.update(objective=float(obj), time_s=time.perf_counter() - t0, n_samples=n,
@@ -300,7 +312,7 @@ class SuccessModel:
         rot_cap = np.log(np.maximum(h_plain[3:], 1e-300))
         hi[3:] = np.where(h_plain[3:] >= 10 * self._range[3:], np.minimum(hi[3:], rot_cap), hi[3:])
         eta0 = np.clip(np.log(h0), lo, hi)
-        state = {"n_eval": 0, "it": 0, "best": None}
+        state = {"n_eval": 0, "it": 0, "under": {}}
 
         def full(x):
             eta = eta0.copy()
@@ -309,9 +321,10 @@ class SuccessModel:
 
         def fun(x):
             h = np.exp(full(x))
-            ll, grad, *_ = self._loo_terms(h)
+            ll, grad, _, under, _ = self._loo_terms(h)
             state["n_eval"] += 1
             state["last"] = (h, ll)
+            state["under"][tuple(x)] = under
             return -ll / n, -grad[free] / n
 
         def cb(xk):
@@ -322,10 +335,11 @@ class SuccessModel:
 
         res = minimize(fun, eta0[free], jac=True, method="L-BFGS-B",
                        bounds=list(zip(lo[free], hi[free])), callback=cb,
-                       options=dict(maxiter=int(self.max_iter), ftol=1e-10, gtol=1e-6))
+                       options=dict(maxiter=int(self.max_iter), ftol=FTOL_NATS / n, gtol=1e-7))
         h = np.exp(full(res.x))
         info = dict(searched=True, n_iter=int(res.nit), n_eval=state["n_eval"], converged=bool(res.success),
                     message=str(res.message), start_bandwidth=h0.tolist(), warm_start=warm,
+                    loo_underflow=state["under"].get(tuple(res.x)),
                     at_upper_bound=[bool(free[k] and full(res.x)[k] >= hi[k] - 1e-9) for k in range(6)])
         return h, -float(res.fun) * n, info
 
