@@ -31,7 +31,8 @@ def nearest_two(queries: np.ndarray, base: np.ndarray, block: int = 2048):
     ----------
     queries : (Q, D) float64, finite
     base : (B, D) float64, finite, B >= 1
-    block : int, query rows per matrix product (bounds memory to block x B doubles)
+    block : int, query rows per matrix product; lowered so that a block's distance
+        matrix stays under 2^24 doubles (128 MB)
 
     Returns
     -------
@@ -39,6 +40,7 @@ def nearest_two(queries: np.ndarray, base: np.ndarray, block: int = 2048):
     distance : (Q, 2) float64, L2 distances (second = inf when B == 1)
     """
     Q, B = len(queries), len(base)
+    block = max(1, min(int(block), (1 << 24) // max(B, 1)))
     index = np.full((Q, 2), -1, dtype=np.int64)
     dist = np.full((Q, 2), np.inf)
     bb = np.einsum("ij,ij->i", base, base)
