@@ -30,7 +30,7 @@ def correspondence_set(rng, n_inliers=60, n_outliers=140, size=0.1, noise=0.0005
     R, t = T[:3, :3], T[:3, 3]
     scene_in = model_pts[:n_inliers] @ R.T + t + rng.normal(scale=noise, size=(n_inliers, 3))
     lrf_in = np.einsum("kij,lj->kil", model_lrf[:n_inliers], R)  # axes rotated with the object
-    lrf_in = np.stack([_perturb(m, rng, lrf_noise) for m in lrf_in])
+    lrf_in = np.stack([_perturb(m, rng, lrf_noise) for m in lrf_in]) if n_inliers else lrf_in
     scene_out = t + rng.uniform(-2 * size, 2 * size, size=(n_outliers, 3))
     lrf_out = np.stack([random_rotation(rng) for _ in range(n_outliers)])
     scene_pts = np.concatenate([scene_in, scene_out])
