@@ -85,3 +85,15 @@ def test_synthetic_success_and_slices(tmp_path):
     model = SuccessModel(bandwidth=(lim[:, 1] - lim[:, 0]) * 0.1, limits=lim).fit(s.theta, s.y)
     plot_slices(model, tmp_path / "slices.png", truth=truth)
     assert (tmp_path / "slices.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_demo_writes_model_plot_and_samples(tmp_path):
+    from taskpose.success.synthetic import demo
+
+    lines = []
+    result = demo(tmp_path, n=500, seed=2, log=lines.append)
+    assert result["model"].is_file() and result["plot"].is_file() and result["samples"].is_file()
+    again = SuccessModel.load(result["model"])
+    np.testing.assert_array_equal(again.bandwidth_, result["bandwidth"])
+    assert again.metadata_["diagnostics"]["loo_brier"] < 0.25
+    assert any("LOO log-likelihood" in line for line in lines)

@@ -365,10 +365,10 @@ class SuccessModel:
         return self._loo_terms(h)[0]
 
     def loo_proba(self, bandwidth=None) -> np.ndarray:
-        """p̂_LOO(θ_i, i) for every sample, (N,) in the order of ``theta_`` (exact sums)."""
+        """p̂_LOO(θ_i, i) for every sample, (N,) in the order of ``theta_`` (0 where all weights underflow)."""
         self._check_fitted()
         h = self.bandwidth_ if bandwidth is None else check_bandwidth(bandwidth)
-        sums, _ = kernel.loo_sums(self._theta_s, self._npos, h)
+        sums = self._sums(h, np.arange(self._theta_s.shape[0]))
         a, b = sums[:, 0], sums[:, 0] + sums[:, 7]
         p_sorted = np.where(b > 0, a / np.where(b > 0, b, 1.0), 0.0)
         p = np.empty_like(p_sorted)

@@ -19,7 +19,7 @@ import numpy as np
 from ..samples import Samples
 from ..tasks import AXES, Task, load_task
 
-__all__ = ["SyntheticSuccess", "sample_synthetic", "plot_slices"]
+__all__ = ["SyntheticSuccess", "sample_synthetic", "plot_slices", "demo"]
 
 
 @dataclass(frozen=True)
@@ -125,3 +125,52 @@ def plot_slices(model, path, truth=None, n: int = 201) -> None:
     with atomic_write(path, "wb") as fh:
         fig.savefig(fh, format="png", dpi=110)
     plt.close(fig)
+
+
+def demo(out_dir, n: int = 3300, task="task3", seed: int = 0, log=print) -> dict:
+    """The first demo: synthetic samples -> fit -> diagnostics -> model file and slice plot.
+
+    Writes ``samples_synthetic.csv``, ``success_model.npz`` and
+    ``success_slices.png`` to ``out_dir``; reports progress through ``log``.
+
+    Returns
+    -------
+    dict with the paths written, the bandwidth (6,) and the diagnostics
+    """
+    import time
+    from pathlib import Path
+
+    from ..files import sha256_file
+    from ..samples import write_samples
+    from .diagnostics import calibration_table, summary
+    from .model import SuccessModel
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t_task = load_task(task) if isinstance(task, str) else task
+    truth = SyntheticSuccess(t_task.limits)
+    log(f"drawing {n} samples of the synthetic success function within {t_task.name}'s limits (seed {seed})")
+    samples = sample_synthetic(t_task, n, rng=seed, success=truth)
+    samples.meta["seed"] = str(seed)
+    samples_path = out / "samples_synthetic.csv"
+    write_samples(samples_path, samples)
+    log(f"fitting the success model ({int(samples.y.sum())} successes of {n})")
+    t0 = time.perf_counter()
+    model = SuccessModel(limits=t_task.limits, random_state=seed).fit(
+        samples.theta, samples.y, callback=lambda it, h, ll: log(f"  iteration {it:3d}  LOO log-likelihood {ll:.3f}"),
+        provenance={"sample_file": samples_path.name, "sample_sha256": sha256_file(samples_path),
+                    "task": t_task.name, "task_sha256": t_task.sha256, "setup": "synthetic", "seed": seed})
+    diag = summary(model)
+    model.metadata_["diagnostics"] = diag
+    log(f"fit in {time.perf_counter() - t0:.2f} s; bandwidth (m, rad): "
+        + " ".join(f"{a}={v:.4g}" for a, v in zip(AXES, model.bandwidth_)))
+    log(f"LOO log-likelihood {diag['loo_log_likelihood']:.2f}, LOO Brier {diag['loo_brier']:.4f}, "
+        f"calibration error {diag['expected_calibration_error']:.4f}, p(0) = {diag['p_at_canonical']:.3f}")
+    log(calibration_table(model).to_text())
+    model_path = out / "success_model.npz"
+    model.save(model_path)
+    plot_path = out / "success_slices.png"
+    plot_slices(model, plot_path, truth=truth)
+    log(f"wrote {samples_path}, {model_path}, {plot_path}")
+    return {"samples": samples_path, "model": model_path, "plot": plot_path,
+            "bandwidth": model.bandwidth_, "diagnostics": diag}
