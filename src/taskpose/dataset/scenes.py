@@ -76,13 +76,15 @@ def _rotation_to(a, b):
     return np.eye(3) + vx + vx @ vx / (1 + c)
 
 
-def stable_poses(mesh, min_prob: float = 0.02, angle_tol_deg: float = 1.0):
+def stable_poses(mesh, min_prob: float = 0.05, angle_tol_deg: float = 1.0):
     """Stable resting poses of a rigid body on a horizontal plane.
 
     A facet of the convex hull is stable when the centre of mass projects
     inside it; its probability is the solid angle it subtends from the centre
     of mass (Wiegley et al. 1996), renormalised over the stable facets whose
-    probability is at least ``min_prob``.
+    probability is at least ``min_prob``. The threshold drops precarious
+    poses such as a thin plate balanced on its edge (2.6 % for the faceplate),
+    which a part dropped on a table hardly ever ends in.
 
     Parameters
     ----------
