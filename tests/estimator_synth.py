@@ -188,3 +188,12 @@ def freeform_mesh(seed=0, size=0.1):
     v = v * r[:, None] * np.array([1.0, 0.75, 0.55])
     v *= size / np.ptp(v, axis=0).max()
     return trimesh.Trimesh(v, m.faces, process=False)
+
+
+def adi(T_est, T_gt, points) -> float:
+    """Average closest-point distance (ADI, Hinterstoisser et al. 2012), metres: symmetry-agnostic."""
+    from scipy.spatial import cKDTree
+
+    a = points @ T_est[:3, :3].T + T_est[:3, 3]
+    b = points @ T_gt[:3, :3].T + T_gt[:3, 3]
+    return float(cKDTree(b).query(a)[0].mean())

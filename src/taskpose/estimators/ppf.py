@@ -7,7 +7,7 @@ import numpy as np
 
 from ..cloud import PointCloud
 from .base import EstimationError, Estimator
-from .refine import support_fraction
+from .refine import icp_refine, support_fraction
 
 __all__ = ["PpfEstimator", "thin_to"]
 
@@ -37,15 +37,12 @@ def thin_to(points, normals, max_points: int, start: float):
 
 
 def _normals(points, radius, viewpoint=None):
-    import open3d as o3d
+    """Normals towards the sensor (scenes) or outward (models): PPF needs both sides to agree."""
+    from ..features import estimate_normals
 
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=30))
     if viewpoint is not None:
-        pc.orient_normals_towards_camera_location(viewpoint)
-    else:
-        pc.orient_normals_consistent_tangent_plane(10)
-    return np.asarray(pc.normals)
+        return estimate_normals(points, radius=radius, k=30, viewpoint=viewpoint)
+    return estimate_normals(points, radius=radius, k=30, outward=True)
 
 
 class PpfEstimator(Estimator):
@@ -57,8 +54,10 @@ class PpfEstimator(Estimator):
     machine). The scene is voxel-downsampled at ``scene_voxel``, normals are
     estimated towards the sensor, and ``PPF3DDetector.match`` votes with every
     ``1/scene_sample_step``-th point. The ``n_hypotheses`` best poses are
-    refined by OpenCV's multi-scale point-to-plane ICP (when ``icp``) and the
-    one supported by most model points wins.
+    refined by point-to-plane ICP (``refine.icp_refine``, when ``icp``) and the
+    one supported by most model points wins. Departure: OpenCV's own
+    ``ppf_match_3d.ICP`` diverged on partial views here (metres off), so
+    Open3D's ICP is used.
 
     Parameters
     ----------
@@ -122,15 +121,16 @@ class PpfEstimator(Estimator):
         if not results:
             raise EstimationError("PPF voting gave no pose")
         results = list(results[:int(self.n_hypotheses)])
-        if self.icp:
-            icp = cv2.ppf_match_3d.ICP(100, 0.005, 2.5, 8)
-            _, results = icp.registerModelToScene(self.model_pc_, scene_pc, results)
+        model = PointCloud(self.model_pc_[:, :3].astype(np.float64), self.model_pc_[:, 3:].astype(np.float64),
+                           None, "model")
         best = None
         for r in results:
             T = np.asarray(r.pose, dtype=np.float64)
             if not np.isfinite(T).all():
                 continue
-            s = support_fraction(T, self.model_pc_[:, :3].astype(np.float64), pts, self.diameter_ / 50)
+            if self.icp:
+                T, _, _ = icp_refine(T, model, scene, voxel=v)
+            s = support_fraction(T, model.points, pts, self.diameter_ / 50)
             if best is None or s > best[1]:
                 best = (T, s, int(r.numVotes))
         if best is None:
