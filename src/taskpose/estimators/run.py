@@ -65,15 +65,25 @@ def _read_keys(path: Path, header: list[str]) -> set:
             return keys
         if [c.strip() for c in first] != header:
             raise InputError(f"expected the header {','.join(header)}, got {','.join(first)}", path=path, row=1)
-        for k, row in enumerate(reader, start=2):
-            if not row:
-                continue
-            try:
+        for row in reader:
+            if _complete(row, header):
                 keys.add((int(row[0]), int(row[1]), int(row[2])))
-            except (ValueError, IndexError):
-                # a half-written last line of a crashed run: ignored, the target is redone
-                continue
+            # else: a half-written last line of a crashed run; ignored, so the target is redone
     return keys
+
+
+def _complete(row: list[str], header: list[str]) -> bool:
+    if len(row) != len(header):
+        return False
+    try:
+        int(row[0]), int(row[1]), int(row[2])
+        float(row[-1])
+        if header is RESULTS_HEADER:
+            float(row[3])
+            return len([float(v) for v in row[4].split()]) == 9 and len([float(v) for v in row[5].split()]) == 3
+    except ValueError:
+        return False
+    return True
 
 
 def read_done(out_csv) -> set:
