@@ -144,7 +144,7 @@ _SPECS = {
     "motor_cap_1": FlangedPart(
         name="motor_cap_1", flange="rect", flange_size=(0.110, 0.080), flange_t=0.008, corner_r=0.010,
         boss_r=0.022, boss_w=0.022, boss_h=0.026, pad_h=0.012, finger_gap=0.0002,
-        pin_x=0.042, hole_r=0.00415, hole_chamfer=0.00005,
+        pin_x=0.042, hole_r=0.00415, hole_chamfer=0.0005,
         bolt_holes=tuple((sx * 0.042, sy * 0.028, 0.0033) for sx in (-1, 1) for sy in (-1, 1)),
         bore_r=0.012, spigot_r=0.020, spigot_len=0.006, spigot_chamfer=0.0002),
     "motor_frame": FlangedPart(
@@ -155,11 +155,11 @@ _SPECS = {
         bore_r=0.022, ribs=True, spigot_r=0.030, spigot_len=0.005, spigot_chamfer=0.0002),
     "motor_cap_2": FlangedPart(
         name="motor_cap_2", flange="disc", flange_size=(0.120, 0.120), flange_t=0.010, corner_r=0.0,
-        boss_r=0.025, boss_w=0.025, boss_h=0.028, pad_h=0.014, finger_gap=0.0011,
+        boss_r=0.025, boss_w=0.025, boss_h=0.028, pad_h=0.014, finger_gap=0.0004,
         pin_x=0.047, hole_r=0.0042, hole_chamfer=0.0020,
         bolt_holes=tuple((0.050 * np.cos(a), 0.050 * np.sin(a), 0.0033)
                          for a in np.deg2rad([45, 135, 225, 315, 90, 270])),
-        bore_r=0.014, spigot_r=0.024, spigot_len=0.006, spigot_chamfer=0.00005),
+        bore_r=0.014, spigot_r=0.024, spigot_len=0.006, spigot_chamfer=0.0005),
     "faceplate": PlatePart(
         name="faceplate", size=(0.100, 0.150, 0.010),
         holes=((0.0, 0.035, 0.0080), (0.0, -0.045, 0.0050), (0.030, 0.000, 0.0050), (-0.030, 0.000, 0.0050)),

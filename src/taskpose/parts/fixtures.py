@@ -50,10 +50,10 @@ class BlockSpec:
 _BLOCKS = {
     # radial clearances 0.10-0.25 mm (diametral 0.2-0.5 mm), chamfered
     "motor_cap_1": BlockSpec(bore_clearance=0.0001, bore_chamfer=0.0005, pin_r=0.0040, pin_height=0.0060,
-                             pin_chamfer=0.00005),
+                             pin_chamfer=0.0001),
     "motor_frame": BlockSpec(bore_clearance=0.00015, bore_chamfer=0.0010, pin_r=0.0050, pin_height=0.0050,
                              pin_chamfer=0.0002, size=(0.20, 0.14, 0.06)),
-    "motor_cap_2": BlockSpec(bore_clearance=0.0001, bore_chamfer=0.00015, pin_r=0.0040, pin_height=0.0060,
+    "motor_cap_2": BlockSpec(bore_clearance=0.0001, bore_chamfer=0.0015, pin_r=0.0040, pin_height=0.0060,
                              pin_chamfer=0.0006),
 }
 
@@ -118,6 +118,15 @@ def start_stand(name: str) -> list[ConvexPiece]:
     else:
         pieces.append(ConvexPiece(convex_prism([[-length / 2, -outer], [length / 2, -outer], [length / 2, outer],
                                                 [-length / 2, outer]], -height, 0.0), "pedestal"))
+        # four posts beyond the plate's ends, where the long jaws come down if the grasp is far
+        # off centre along the edge
+        sx, sy, sz = s.size
+        for cx in (-1, 1):
+            for cy in (-1, 1):
+                x0, x1 = sorted((cx * 0.052, cx * 0.072))
+                y0, y1 = sorted((cy * (0.5 * sy + 0.002), cy * (0.5 * sy + 0.015)))
+                pieces.append(ConvexPiece(convex_prism([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], -height, sz),
+                                          "pedestal"))
     return pieces
 
 

@@ -69,7 +69,7 @@ class FingerSpec:
 
 
 _MARGIN = {"motor_cap_1": 0.0060, "motor_frame": 0.0038, "motor_cap_2": 0.0060, "faceplate": 0.0040}
-_TIP_HALF_Y = {"motor_cap_1": 0.0025, "motor_frame": 0.005, "motor_cap_2": 0.011, "faceplate": 0.050}
+_TIP_HALF_Y = {"motor_cap_1": 0.0025, "motor_frame": 0.005, "motor_cap_2": 0.028, "faceplate": 0.058}
 
 
 def finger_spec(name: str) -> FingerSpec:
@@ -78,12 +78,15 @@ def finger_spec(name: str) -> FingerSpec:
     if isinstance(s, FlangedPart):
         above = s.top + 0.012  # housing underside 12 mm above the boss top
         tip = 0.5 * s.pad_h
-        return FingerSpec(w=s.boss_w, margin=_MARGIN[name], pad="flat", pad_r=0.5 * s.pad_h, pad_w=0.016,
-                          tip=tip, length=above + tip, tip_half_y=_TIP_HALF_Y[name])
+        # the pad ends 2 mm above the finger tip, so a grasp rotated about the closing axis
+        # does not bring the pad's corners onto the flange
+        half_y = _TIP_HALF_Y[name]
+        return FingerSpec(w=s.boss_w, margin=_MARGIN[name], pad="flat", pad_r=0.5 * s.pad_h - 0.002, pad_w=0.016,
+                          tip=tip, length=above + tip, tip_half_y=half_y, width=max(0.022, 2 * half_y))
     above = s.top + 0.020
     tip = 0.018  # fingers reach below the plate, which sits on a narrower pedestal
     return FingerSpec(w=0.5 * s.size[0], margin=_MARGIN[name], pad="flat", pad_r=0.0095, pad_w=0.100,
-                      tip=tip, length=above + tip, width=0.100, tip_half_y=_TIP_HALF_Y[name], tip_taper=0.0)
+                      tip=tip, length=above + tip, width=0.116, tip_half_y=_TIP_HALF_Y[name], tip_taper=0.0)
 
 
 def tcp_offset(name: str, gripper: GripperSpec = PGN100) -> float:

@@ -79,8 +79,8 @@ class CellOptions:
     frames : camera frames averaged by DetectMarker; pixel_noise : grey levels (std)
     """
 
-    def __init__(self, *, release_height=None, drop_height=0.07, start_jitter=(0.0005, 0.0005, np.deg2rad(0.5)),
-                 frames=3, pixel_noise=2.0, open_force=40.0, render=True):
+    def __init__(self, *, release_height=None, drop_height=0.085, start_jitter=(0.0005, 0.0005, np.deg2rad(0.5)),
+                 frames=1, pixel_noise=2.0, open_force=40.0, render=True):
         self.release_height = release_height  # None: the part's own (RELEASE_HEIGHT)
         self.drop_height = drop_height
         self.start_jitter = np.asarray(start_jitter, dtype=np.float64)
@@ -152,7 +152,8 @@ class MujocoCell:
         self.install_goal = installed_offset(self.part) if isinstance(self.spec, FlangedPart) else np.eye(4)
         from ..sampling.marker import MarkerSpec, camera_matrix
 
-        self.marker = MarkerSpec(marker_id=self.layout.marker_id, size=self.layout.marker_size)
+        self.marker = MarkerSpec(marker_id=self.layout.marker_id, size=self.layout.marker_size,
+                                 quiet_zone=self.layout.marker_quiet)
         w, h = self.layout.image
         self.K = camera_matrix(w, h, self.layout.fovy)
         self._renderer = None
@@ -276,9 +277,11 @@ class MujocoCell:
         install = self._move(T_release, 0.30)
         install = max(install, self._grip(close=False, duration=0.05, hold=0.15))
         install = max(install, self._move(above, 0.20))
-        target_nominal = self.T_world_target @ self.install_goal if isinstance(self.spec, FlangedPart) else \
-            self.T_world_target @ _trans(z=-self.spec.bottom)
-        install = max(install, self._move(self._observation_effector(target_nominal), 0.35, settle=0.05))
+        if isinstance(self.spec, FlangedPart):  # to the waypoint where the camera sees the installed marker
+            target_nominal = self.T_world_target @ self.install_goal
+            install = max(install, self._move(self._observation_effector(target_nominal), 0.35, settle=0.05))
+        else:  # the plate settles in the container
+            install = max(install, self._move(_trans(z=0.08) @ above, 0.25, settle=0.25))
         return StageOutcome(forces={"carry": carry, "install": install}, dropped=dropped)
 
     def installed_pose(self):

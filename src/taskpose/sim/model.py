@@ -53,17 +53,19 @@ class CellLayout:
     camera_tilt : float, rad, camera tilt about the effector's x axis (towards the marker)
     camera_distance : float, m, marker-to-camera distance at the observation waypoints
     image : (width, height) pixels; fovy : degrees
-    marker_size : float, m, black square side of the part's ArUco marker
+    marker_size : float, m, black square side of the part's ArUco marker, printed on a plate
+        (with a white quiet zone of ``marker_quiet`` x size per side) fixed on the part's top
     """
 
     stand: tuple
     target: tuple
     camera_offset: tuple = (0.0, -0.070, -0.030)
     camera_tilt: float = 0.0
-    camera_distance: float = 0.17
-    image: tuple = (480, 480)
-    fovy: float = 22.0
-    marker_size: float = 0.028
+    camera_distance: float = 0.10
+    image: tuple = (400, 400)
+    fovy: float = 32
+    marker_size: float = 0.040
+    marker_quiet: float = 0.12
     marker_id: int = 7
     start_height: float = 0.0
 
@@ -73,9 +75,8 @@ def cell_layout(part: str) -> CellLayout:
     s = part_spec(part)
     if isinstance(s, FlangedPart):
         stand_h = s.spigot_len + 0.02
-        marker = {"motor_cap_1": 0.028, "motor_frame": 0.036, "motor_cap_2": 0.030}[part]
-        return CellLayout(stand=(0.40, 0.0, stand_h), target=(0.40, 0.30, 0.06), marker_size=marker)
-    return CellLayout(stand=(0.40, 0.0, 0.024), target=(0.40, 0.30, CONTAINER.floor), marker_size=0.045)
+        return CellLayout(stand=(0.40, 0.0, stand_h), target=(0.40, 0.30, 0.06))
+    return CellLayout(stand=(0.40, 0.0, 0.024), target=(0.40, 0.30, CONTAINER.floor))
 
 
 def _fmt(v):
@@ -185,7 +186,7 @@ def build_xml(part: str, layout: CellLayout | None = None) -> tuple[str, dict]:
     vis = 'group="0" contype="0" conaffinity="0"'
 
     # marker texture (with its white quiet zone)
-    spec = MarkerSpec(marker_id=layout.marker_id, size=layout.marker_size)
+    spec = MarkerSpec(marker_id=layout.marker_id, size=layout.marker_size, quiet_zone=layout.marker_quiet)
     img = marker_image(spec, pixels=MARKER_TEXTURE_PIXELS)
     ok, png = cv2.imencode(".png", np.dstack([img] * 3))
     files["marker.png"] = png.tobytes()
@@ -303,7 +304,7 @@ def build_xml(part: str, layout: CellLayout | None = None) -> tuple[str, dict]:
   <size memory="20M"/>
   <visual>
     <global offwidth="{w}" offheight="{h}"/>
-    <quality shadowsize="0" offsamples="0"/>
+    <quality shadowsize="0" offsamples="4"/>
     <headlight ambient="0.45 0.45 0.45" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
   </visual>
   <asset>
