@@ -3,9 +3,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
-__all__ = ["rigid_fit", "rigid_fit_batch", "RansacResult", "ransac_rigid", "residuals"]
+__all__ = ["rigid_fit", "rigid_fit_batch", "RansacResult", "ransac_rigid", "residuals", "score_hypotheses",
+           "alignment_votes"]
 
 
 def rigid_fit(src, dst, weights=None) -> np.ndarray:
@@ -62,6 +64,63 @@ def residuals(T, src, dst) -> np.ndarray:
         return np.linalg.norm(src @ T[:3, :3].T + T[:3, 3] - dst, axis=1)
     moved = np.einsum("bij,nj->bni", T[:, :3, :3], src) + T[:, None, :3, 3]
     return np.linalg.norm(moved - dst[None], axis=2)
+
+
+@numba.njit(cache=True)
+def _score(T, src, dst, thr2):
+    B, N = T.shape[0], src.shape[0]
+    counts = np.zeros(B, dtype=np.int64)
+    cost = np.zeros(B)
+    thr = np.sqrt(thr2)
+    for b in range(B):
+        M = T[b]
+        c = 0
+        e = 0.0
+        for n in range(N):
+            x, y, z = src[n, 0], src[n, 1], src[n, 2]
+            dx = M[0, 0] * x + M[0, 1] * y + M[0, 2] * z + M[0, 3] - dst[n, 0]
+            dy = M[1, 0] * x + M[1, 1] * y + M[1, 2] * z + M[1, 3] - dst[n, 1]
+            dz = M[2, 0] * x + M[2, 1] * y + M[2, 2] * z + M[2, 3] - dst[n, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 < thr2:
+                c += 1
+                e += np.sqrt(r2)
+            else:
+                e += thr
+        counts[b] = c
+        cost[b] = e
+    return counts, cost
+
+
+@numba.njit(cache=True)
+def _votes(T, src, dst, thr2, exclude):
+    B, N = T.shape[0], src.shape[0]
+    votes = np.zeros(N)
+    for b in range(B):
+        M = T[b]
+        for n in range(N):
+            if n == exclude[b, 0] or n == exclude[b, 1] or n == exclude[b, 2]:
+                continue
+            x, y, z = src[n, 0], src[n, 1], src[n, 2]
+            dx = M[0, 0] * x + M[0, 1] * y + M[0, 2] * z + M[0, 3] - dst[n, 0]
+            dy = M[1, 0] * x + M[1, 1] * y + M[1, 2] * z + M[1, 3] - dst[n, 1]
+            dz = M[2, 0] * x + M[2, 1] * y + M[2, 2] * z + M[2, 3] - dst[n, 2]
+            if dx * dx + dy * dy + dz * dz < thr2:
+                votes[n] += 1.0
+    return votes
+
+
+def score_hypotheses(Ts, src, dst, threshold: float):
+    """Inlier counts (B,) int and MSAC costs (B,) of hypotheses Ts (B, 4, 4) on the correspondences."""
+    return _score(np.ascontiguousarray(Ts, dtype=np.float64), np.ascontiguousarray(src, dtype=np.float64),
+                  np.ascontiguousarray(dst, dtype=np.float64), float(threshold) ** 2)
+
+
+def alignment_votes(Ts, src, dst, threshold: float, exclude) -> np.ndarray:
+    """(N,) number of hypotheses that map each correspondence within ``threshold``, skipping ``exclude`` (B, 3)."""
+    return _votes(np.ascontiguousarray(Ts, dtype=np.float64), np.ascontiguousarray(src, dtype=np.float64),
+                  np.ascontiguousarray(dst, dtype=np.float64), float(threshold) ** 2,
+                  np.ascontiguousarray(exclude, dtype=np.int64))
 
 
 @dataclass(frozen=True)
@@ -121,10 +180,7 @@ def ransac_rigid(src, dst, threshold: float, *, max_iterations: int = 1000, rng=
             idx = _three_distinct(rng, n, b)
         drawn += b
         Ts = rigid_fit_batch(src[idx], dst[idx])
-        res = residuals(Ts, src, dst)
-        inl = res < threshold
-        counts = inl.sum(axis=1)
-        cost = np.where(inl, res, threshold).sum(axis=1)  # tie-break: MSAC cost
+        counts, cost = score_hypotheses(Ts, src, dst, threshold)  # ties broken by the MSAC cost
         k = int(np.lexsort((cost, -counts))[0])
         if counts[k] > best_count or (counts[k] == best_count and cost[k] < best_cost):
             best_count, best_T, best_cost = int(counts[k]), Ts[k], float(cost[k])

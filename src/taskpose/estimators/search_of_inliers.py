@@ -5,7 +5,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .base import EstimationError
-from .kabsch import residuals, rigid_fit, rigid_fit_batch
+from .kabsch import alignment_votes, ransac_rigid, residuals, rigid_fit, rigid_fit_batch
 from .ransac import _resolution
 from .stage import CorrespondenceEstimator
 
@@ -68,14 +68,8 @@ def global_scores(src, dst, neighbours, n_samples: int, threshold: float, rng) -
     b = rng.integers(0, k - 1, size=n_samples)
     b = b + (b >= a)
     idx = np.stack([seeds, neighbours[seeds, a], neighbours[seeds, b]], axis=1)
-    votes = np.zeros(n)
-    for start in range(0, n_samples, 128):
-        part = idx[start:start + 128]
-        Ts = rigid_fit_batch(src[part], dst[part])
-        hit = residuals(Ts, src, dst) < threshold
-        rows = np.arange(len(part))[:, None]
-        hit[rows, part] = False  # points of the sample do not vote for themselves
-        votes += hit.sum(axis=0)
+    Ts = rigid_fit_batch(src[idx], dst[idx])
+    votes = alignment_votes(Ts, src, dst, threshold, idx)  # a sample's own points do not vote
     return votes / n_samples
 
 
@@ -90,16 +84,21 @@ class SearchOfInliersEstimator(CorrespondenceEstimator):
     align c within ``inlier_distance``, each fitted to a correspondence and two
     of its local neighbours, not counting the sample's own points; the
     combined score is s(c) = s_L(c) s_G(c); Otsu's threshold on s splits
-    inliers from outliers; the pose is the least-squares fit to the inliers.
+    inliers from outliers; the pose is fitted to the inliers.
     Departures: Buch et al. use a Gaussian penalty on the distance difference
     for the pairwise score and sample from local neighbourhoods with their own
-    weighting; the rigidity ratio and uniform seeds are used here.
+    weighting; the rigidity ratio and uniform seeds are used here. With
+    ``pose="ransac"`` (default) the pose is a RANSAC fit over the Otsu
+    inliers (as GC and HG refine their groups), since on whole-image SHOT
+    matches the Otsu set still holds outliers that spoil a plain
+    least-squares fit (``pose="lsq"``).
 
     Parameters
     ----------
     k : int, local neighbourhood size
     n_samples : int, transformations sampled for the global vote
     inlier_distance : float or None, metres; None = 2 x the keypoint voxel
+    pose : "ransac" or "lsq"
     seed : int or None
     voxel, keypoint_voxel, support_radius, max_correspondences, describe_fn, match_fn : the feature stage
 
@@ -108,12 +107,13 @@ class SearchOfInliersEstimator(CorrespondenceEstimator):
 
     name = "si"
 
-    def __init__(self, *, k: int = 10, n_samples: int = 1000, inlier_distance: float | None = None,
-                 seed: int | None = 0, voxel=None, keypoint_voxel=None, support_radius=None,
+    def __init__(self, *, k: int = 10, n_samples: int = 3000, inlier_distance: float | None = None,
+                 pose: str = "ransac", seed: int | None = 0, voxel=None, keypoint_voxel=None, support_radius=None,
                  max_correspondences: int | None = 3000, describe_fn=None, match_fn=None):
         self.k = k
         self.n_samples = n_samples
         self.inlier_distance = inlier_distance
+        self.pose = pose
         self.seed = seed
         self.voxel = voxel
         self.keypoint_voxel = keypoint_voxel
@@ -134,6 +134,12 @@ class SearchOfInliersEstimator(CorrespondenceEstimator):
         inl = np.flatnonzero(s > otsu_threshold(s))
         if len(inl) < 3:
             inl = np.argsort(-s, kind="stable")[:3]
-        T = rigid_fit(src[inl], dst[inl])
-        support = int((residuals(T, src[inl], dst[inl]) < d).sum())
+        if self.pose == "ransac":
+            res = ransac_rigid(src[inl], dst[inl], d, max_iterations=1000, rng=rng, confidence=0.999)
+            T, support = res.T, res.n_inliers
+        else:
+            T = rigid_fit(src[inl], dst[inl])
+            support = int((residuals(T, src[inl], dst[inl]) < d).sum())
+        if T is None:
+            raise EstimationError("no pose from the selected inliers")
         return T, float(support), {"n_selected": int(len(inl)), "n_inliers": support}

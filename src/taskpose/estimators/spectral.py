@@ -27,10 +27,12 @@ def rigidity_affinity(src, dst, descriptor_similarity=None, min_affinity: float 
     -------
     M : (N, N) float32, symmetric, non-negative
     """
+    from scipy.spatial.distance import cdist
+
     src = np.asarray(src, dtype=np.float64)
     dst = np.asarray(dst, dtype=np.float64)
-    dm = np.sqrt(((src[:, None] - src[None]) ** 2).sum(-1))
-    ds = np.sqrt(((dst[:, None] - dst[None]) ** 2).sum(-1))
+    dm = cdist(src, src)
+    ds = cdist(dst, dst)
     with np.errstate(divide="ignore", invalid="ignore"):
         M = np.minimum(dm / ds, ds / dm)
     M = np.nan_to_num(M, nan=0.0, posinf=0.0)

@@ -1,0 +1,90 @@
+"""Per-image time of every estimator on dataset-like scenes, with and without ICP.
+
+Scenes: each of the four parts on a table beside a second part (640 x 480,
+whole image, 0.5 mm depth noise), ray-cast from above. Model clouds are
+fused from views of the upper hemisphere, like the dataset's reconstructions.
+The SHOT feature stage of the scene is computed once per image and shared by
+the six correspondence methods (as ``run_estimation`` would cache it); its
+time, measured in the same run, is the baseline of the ratios. PPF and FPFH
+run on the raw scene (their own features included in their time).
+
+Usage: python benchmarks/bench_estimators.py [--images-per-part N] [--methods a,b]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from estimator_synth import adi, fused_model_cloud, random_pose, render_scene  # noqa: E402
+from taskpose.estimators import get_estimator  # noqa: E402
+from taskpose.estimators.refine import icp_refine  # noqa: E402
+from taskpose.parts import PART_NAMES, part_mesh  # noqa: E402
+
+METHODS = ["ransac", "nnsr", "hg", "st", "gc", "si", "ppf", "fpfh"]
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--images-per-part", type=int, default=2)
+    ap.add_argument("--methods", default=",".join(METHODS))
+    args = ap.parse_args(argv)
+    methods = args.methods.split(",")
+    times = {m: [] for m in methods}
+    times_icp = {m: [] for m in methods}
+    ok = {m: 0 for m in methods}
+    feature_times, n_images = [], 0
+    for k, name in enumerate(PART_NAMES):
+        mesh = part_mesh(name)
+        other = part_mesh(PART_NAMES[(k + 1) % len(PART_NAMES)])
+        model = fused_model_cloud(mesh)
+        diam = float(np.linalg.norm(mesh.extents))
+        ests = {m: get_estimator(m).fit(model, diameter=diam) for m in methods}
+        for i in range(args.images_per_part):
+            rng = np.random.default_rng(1000 * k + i)
+            T = random_pose(rng, upright=True)
+            T_other = T.copy()
+            T_other[0, 3] += 0.16
+            scene, _ = render_scene(mesh, T, rng, table=True, distractor=other, T_distractor=T_other, crop=False)
+            shared = None
+            n_images += 1
+            for m, est in ests.items():
+                if hasattr(est, "describe_scene"):
+                    if shared is None:
+                        t0 = time.perf_counter()
+                        shared = est.describe_scene(scene)
+                        feature_times.append(time.perf_counter() - t0)
+                    t0 = time.perf_counter()
+                    r = est.estimate_features(shared)
+                else:
+                    t0 = time.perf_counter()
+                    r = est.estimate(scene)
+                dt = time.perf_counter() - t0
+                times[m].append(dt)
+                if r.ok:
+                    t1 = time.perf_counter()
+                    T_ref, _, _ = icp_refine(r.T_sensor_model, model, scene, voxel=diam / 100)
+                    times_icp[m].append(dt + time.perf_counter() - t1)
+                    ok[m] += adi(T_ref, T, model.points[::5]) < 0.1 * diam
+                else:
+                    times_icp[m].append(dt)
+            print(f"  {name} image {i}: {len(scene)} points, {len(shared) if shared is not None else 0} keypoints",
+                  file=sys.stderr)
+    base = float(np.median(feature_times)) if feature_times else float("nan")
+    print(f"\nscene feature stage (SHOT, shared by ransac..si): median {base:.3f} s/image over {n_images} images\n")
+    print(f"{'method':8s} {'median s':>9s} {'x features':>10s} {'+ICP s':>8s} {'x features':>10s} "
+          f"{'ADI<10% (after ICP)':>20s}")
+    for m in methods:
+        a, b = float(np.median(times[m])), float(np.median(times_icp[m]))
+        print(f"{m:8s} {a:9.3f} {a / base:10.2f} {b:8.3f} {b / base:10.2f} {ok[m]:>14d}/{n_images}")
+    print("\ngoal: median < 1.2 s per image per method (features cached per image); "
+          "ratios are to the feature stage measured in this run.")
+
+
+if __name__ == "__main__":
+    main()
