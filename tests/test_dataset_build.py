@@ -111,6 +111,15 @@ def test_layout_annotations_and_tasks(clean):
             assert 0.25 <= vf <= 0.85
         elif t.setting == "single":
             assert vf == pytest.approx(1.0)
+        # Every annotated part rests on the table: its lowest point at world z = 0 (scene_camera's w2c).
+        cam_doc = json.loads((clean / "test" / f"{t.scene_id:06d}" / "scene_camera.json").read_text())[str(t.im_id)]
+        T_cw = np.eye(4)
+        T_cw[:3, :3] = np.reshape(cam_doc["cam_R_w2c"], (3, 3))
+        T_cw[:3, 3] = np.asarray(cam_doc["cam_t_w2c"]) * 1e-3
+        for g in gts:
+            T_wm = np.linalg.inv(T_cw) @ g.T_sensor_model
+            z = trimesh.transform_points(ds.model_mesh(g.obj_id).vertices, T_wm)[:, 2]
+            assert z.min() == pytest.approx(0.0, abs=1e-6)
         # scene_gt_info agrees with the mask file.
         info = ds.gt_info(t.scene_id, t.im_id)[0]
         assert ds.mask_visib(t.scene_id, t.im_id, 0).sum() == info["px_count_visib"]

@@ -174,7 +174,9 @@ def render_image(job: dict) -> dict:
     grasp = pose_to_bop(T_sg)
     return {
         "scene_id": job["scene_id"], "im_id": im,
-        "camera": {"cam_K": [float(v) for v in camera.K.reshape(-1)], "depth_scale": float(cfg["depth_scale"])},
+        # BOP's optional cam_R_w2c / cam_t_w2c: the world (table) frame in the camera, mm.
+        "camera": {"cam_K": [float(v) for v in camera.K.reshape(-1)], "depth_scale": float(cfg["depth_scale"]),
+                   "cam_R_w2c": pose_to_bop(T_sw)["cam_R_m2c"], "cam_t_w2c": pose_to_bop(T_sw)["cam_t_m2c"]},
         "gt": gts, "gt_info": infos,
         "grasp": [{"obj_id": int(target.obj_id), "task": task.name if task else None,
                    "cam_R_g2c": grasp["cam_R_m2c"], "cam_t_g2c": grasp["cam_t_m2c"]}],
