@@ -15,6 +15,7 @@ marker with ``taskpose.sampling.marker``, averaging a few frames.
 """
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -112,7 +113,8 @@ class MujocoCell:
         self.layout = cell_layout(self.part)
         self.spec = part_spec(self.part)
         self.finger = finger_spec(self.part)
-        self.model = compile_model(self.part)
+        # each cell owns its model (it switches some contacts on and off during an attempt)
+        self.model = copy.copy(compile_model(self.part))
         self.data = mujoco.MjData(self.model)
         m = self.model
         self._ids = {
@@ -317,8 +319,11 @@ class MujocoCell:
         return R @ d.sensordata[:3]
 
     def _check_state(self):
-        d = self.data
-        if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()) or np.abs(d.qvel).max() > 1e3:
+        """A NaN, infinite or exploding state (MuJoCo resets such a state itself and counts a
+        warning) is a fault of the cell, not a failure of the task."""
+        d, W = self.data, self._mj.mjtWarning
+        bad = sum(d.warning[w].number for w in (W.mjWARN_BADQPOS, W.mjWARN_BADQVEL, W.mjWARN_BADQACC))
+        if bad or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()) or np.abs(d.qvel).max() > 1e3:
             raise SetupFault("nan_state")
 
     def _run(self, q, ctrl):

@@ -1,0 +1,80 @@
+"""Attempts per second per core of the simulated cells, against the bare physics in the same run.
+
+For each task: Algorithm 1 attempts (``run_attempt``: marker rendering and
+ArUco detection twice, the scripted close/lift/carry/descend/release
+program, the checks) at displacements drawn uniformly within the task's
+limits, on one core; and, as the baseline, the bare ``mj_step`` loop of the
+same model for the same number of physics steps, with no contacts worth
+speaking of (the gripper hanging in the air). The ratio says what the
+contacts, the Python program and the camera cost on top of the integrator.
+
+Usage: python benchmarks/bench_sampling.py [--attempts N] [--tasks task1,task2,...]
+The machine is shared: compare the ratios, not the absolute figures.
+"""
+import argparse
+import time
+
+import numpy as np
+
+import taskpose.sim  # noqa: F401  (MUJOCO_GL=egl before mujoco is imported)
+from taskpose.sampling.procedure import run_attempt, sample_displacement, teach_marker_grasp
+from taskpose.sim import make_setup
+from taskpose.tasks import load_task
+
+
+def bare_steps(cell, steps):
+    """Seconds for ``steps`` plain mj_step calls of the cell's model, the gripper in free space."""
+    import mujoco
+
+    m, d = cell.model, cell.data
+    cell.reset(np.random.default_rng(0))
+    t = time.perf_counter()
+    for _ in range(steps):
+        mujoco.mj_step(m, d)
+    return time.perf_counter() - t
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--attempts", type=int, default=20)
+    ap.add_argument("--tasks", default="task1,task2,task3,task4")
+    args = ap.parse_args(argv)
+    print(f"{'task':6} {'att/s':>7} {'s/att':>7} {'steps/att':>9} {'render+detect s':>15} "
+          f"{'bare steps/s':>12} {'ratio':>6} {'success':>8}")
+    for name in args.tasks.split(","):
+        cell = make_setup(load_task(name))
+        T_mg = teach_marker_grasp(cell, np.random.default_rng(0))
+        rng = np.random.default_rng(1)
+        steps = 0
+        t_cam = 0.0
+        detect = cell._detect  # both DetectMarker and the installed-pose measurement
+
+        def timed_detect():
+            nonlocal t_cam
+            t0 = time.perf_counter()
+            out = detect()
+            t_cam += time.perf_counter() - t0
+            return out
+
+        cell._detect = timed_detect
+        ok = 0
+        t = time.perf_counter()
+        for _ in range(args.attempts):
+            theta = sample_displacement(cell.task.limits, rng)
+            a = run_attempt(cell, T_mg, theta, rng)
+            ok += a.y
+            steps += int(round(cell.data.time / cell.model.opt.timestep))
+        wall = time.perf_counter() - t
+        cell._detect = detect
+        per = wall / args.attempts
+        n_steps = steps // args.attempts
+        bare = bare_steps(cell, n_steps * 3)
+        bare_rate = 3 * n_steps / bare
+        # the ratio: one attempt's wall time against its steps integrated bare
+        ratio = per / (n_steps / bare_rate)
+        print(f"{name:6} {1 / per:7.2f} {per:7.3f} {n_steps:9d} {t_cam / args.attempts:15.3f} "
+              f"{bare_rate:12.0f} {ratio:6.1f} {ok:4d}/{args.attempts}")
+
+
+if __name__ == "__main__":
+    main()

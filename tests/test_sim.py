@@ -1,0 +1,144 @@
+"""Tests of the MuJoCo cells (taskpose.sim): a few simulated attempts per task.
+
+The cells run with their rendered camera and ArUco detection where the marker
+matters (canonical grasps, marker noise); the failure-reason checks use the
+exact marker pose (``render=False``) to stay fast. Longer statistics live in
+``benchmarks/bench_sampling.py`` and the slow tests.
+"""
+import numpy as np
+import pytest
+
+import taskpose.sim  # noqa: F401  (chooses MUJOCO_GL=egl before mujoco is imported)
+
+mujoco = pytest.importorskip("mujoco")
+
+from taskpose import se3  # noqa: E402
+from taskpose.parts import part_spec  # noqa: E402
+from taskpose.parts.fixtures import block_spec  # noqa: E402
+from taskpose.sampling.procedure import run_attempt, teach_marker_grasp  # noqa: E402
+from taskpose.sampling.setup import Setup  # noqa: E402
+from taskpose.sim import make_setup  # noqa: E402
+from taskpose.tasks import load_task  # noqa: E402
+
+TASKS = ("task1", "task2", "task3", "task4")
+
+
+def _cell(name, **options):
+    cell = make_setup(load_task(name), **options)
+    T_marker_grasp = teach_marker_grasp(cell, np.random.default_rng(0))
+    return cell, T_marker_grasp
+
+
+@pytest.mark.parametrize("name", TASKS)
+def test_canonical_grasp_succeeds_with_marker(name):
+    cell, T_mg = _cell(name)
+    assert isinstance(cell, Setup)
+    for seed in (1, 2):
+        a = run_attempt(cell, T_mg, np.zeros(6), np.random.default_rng(seed))
+        assert (a.status, a.y) == ("valid", 1), a.reason
+        for stage, f in a.forces.items():
+            assert 0 <= f <= cell.task.f_max[stage]
+        if cell.task.criterion == "install_pose":
+            assert a.err_t <= 0.5e-3 and a.err_r <= np.deg2rad(0.5)
+
+
+# (task, axis, value in m or deg, expected reason): grossly displaced grasps fail for the right reason
+GROSS = [
+    ("task1", 2, -1.5e-3, "force_over_limit:grasp"),     # finger tips crash onto the flange
+    ("task1", 1, 1.5e-3, "force_over_limit:install"),    # spigot lands beside its bore
+    ("task1", 2, 6.0e-3, "force_over_limit:install"),    # flange pushed onto the block before release
+    ("task2", 0, 9.0e-3, "force_over_limit:grasp"),      # finger lands on the boss (beyond the stroke)
+    ("task3", 5, 6.0, "force_over_limit:install"),       # anti-rotation pin misses its hole
+    ("task4", 2, 20e-3, "dropped"),                      # pads above the plate: nothing grasped
+]
+
+
+@pytest.mark.parametrize("name, axis, value, reason", GROSS)
+def test_gross_displacement_fails_for_the_right_reason(name, axis, value, reason):
+    cell, T_mg = _cell(name, render=False)
+    theta = np.zeros(6)
+    theta[axis] = value if axis < 3 else np.deg2rad(value)
+    a = run_attempt(cell, T_mg, theta, np.random.default_rng(3))
+    assert a.status == "valid" and a.y == 0
+    assert a.reason == reason
+
+
+def test_task4_off_centre_drop_misses_the_container():
+    cell, T_mg = _cell("task4", render=False)
+    theta = np.array([0.0, 0.0, 0.0, 0.0, 0.0, np.deg2rad(14.0)])
+    a = run_attempt(cell, T_mg, theta, np.random.default_rng(3))
+    assert a.y == 0
+
+
+def test_nan_state_is_a_fault_and_the_next_attempt_runs():
+    cell, T_mg = _cell("task1", render=False)
+    run = cell._run
+
+    def exploding(q, ctrl):
+        cell.data.qvel[0] = np.nan  # what a blown-up integration leaves
+        return run(q, ctrl)
+
+    cell._run = exploding
+    a = run_attempt(cell, T_mg, np.zeros(6), np.random.default_rng(4))
+    assert a.status == "invalid" and a.reason == "fault:nan_state"
+    cell._run = run
+    b = run_attempt(cell, T_mg, np.zeros(6), np.random.default_rng(4))
+    assert (b.status, b.y) == ("valid", 1)
+
+
+def test_transform_chain_closes_without_noise():
+    """FK . hand-eye . marker . taught offset = the true canonical grasp, to 1e-9, for any start pose."""
+    cell, T_mg = _cell("task2", render=False)
+    for seed in (5, 6, 7):
+        cell.reset(np.random.default_rng(seed))
+        T_world_grasp = cell.forward_kinematics() @ cell.hand_eye @ cell.detect_marker() @ T_mg
+        truth = cell.part_pose() @ cell.task.T_model_grasp
+        assert np.abs(T_world_grasp - truth).max() < 1e-9
+    # the installed pose of a part placed exactly at the goal is the goal
+    d = cell.data
+    T = cell.T_world_target @ cell.install_goal
+    q = cell._qadr_part
+    d.qpos[q:q + 3] = T[:3, 3]
+    d.qpos[q + 3:q + 7] = [1.0, 0.0, 0.0, 0.0]
+    mujoco.mj_forward(cell.model, d)
+    assert np.abs(cell.installed_pose() - cell.install_goal).max() < 1e-9
+
+
+def test_marker_noise_below_a_fifth_of_task1_limits():
+    """Rendered and detected marker pose against the true one (Task 1: +-1 mm, +-0.5 deg)."""
+    cell = make_setup(load_task("task1"))
+    errs = []
+    for seed in range(6):
+        cell.reset(np.random.default_rng(seed))
+        T = cell.detect_marker()
+        truth = se3.invert(cell.forward_kinematics() @ cell.hand_eye) @ cell.part_pose() @ cell.T_model_marker
+        E = se3.invert(truth) @ T
+        errs.append((np.linalg.norm(E[:3, 3]), se3.rotation_error(T[:3, :3], truth[:3, :3])))
+    errs = np.array(errs)
+    # the spread (what the taught offset cannot absorb) and the absolute error
+    assert errs[:, 0].max() < 0.2e-3
+    assert np.degrees(errs[:, 1]).max() < 0.1
+
+
+def test_holes_collide_at_their_clearance():
+    """The part displaced sideways on its block: no pin contact within the clearance, contact beyond."""
+    cell, _ = _cell("task1", render=False)
+    m, d = cell.model, cell.data
+    s, b = part_spec("motor_cap_1"), block_spec("motor_cap_1")
+    clearance = s.hole_r - b.pin_r
+    pin = [g for g in range(m.ngeom) if m.geom_bodyid[g] == cell._ids["target"]
+           and (m.geom_contype[g] & 2)]
+    part = set(np.flatnonzero(m.geom_bodyid == cell._ids["part"]))
+
+    def touches(dy):
+        T = cell.T_world_target @ cell.install_goal
+        q = cell._qadr_part
+        d.qpos[q:q + 3] = T[:3, 3] + [0.0, dy, 0.0005]  # just above the seat, pin in the hole
+        d.qpos[q + 3:q + 7] = [1.0, 0.0, 0.0, 0.0]
+        mujoco.mj_forward(m, d)
+        return any((c.geom1 in pin and c.geom2 in part) or (c.geom2 in pin and c.geom1 in part)
+                   for c in d.contact[:d.ncon])
+
+    # within the clearance the pin stands free in its hole; beyond it, it touches the hole's wall
+    assert not touches(0.5 * min(clearance, b.bore_clearance))
+    assert touches(clearance + 0.05e-3)
