@@ -257,3 +257,33 @@ def test_not_a_dataset(tmp_path):
         load_dataset(tmp_path)
     with pytest.raises(InputError, match="not found"):
         load_dataset(tmp_path / "nope")
+
+
+def test_ply_with_texture_lists_on_faces(tmp_path):
+    """YCB-V style: binary faces carrying a ``texcoord`` list besides the vertex indices."""
+    v = np.array([[0, 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 10]], np.float32)
+    faces = np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]], np.int32)
+    header = ("ply\nformat binary_little_endian 1.0\nelement vertex 4\nproperty float x\nproperty float y\n"
+              "property float z\nproperty float texture_u\nproperty float texture_v\nelement face 4\n"
+              "property list uchar int vertex_indices\nproperty list uchar float texcoord\nend_header\n")
+    body = b""
+    for p in v:
+        body += np.r_[p, 0.5, 0.5].astype("<f4").tobytes()
+    for f in faces:
+        body += np.uint8(3).tobytes() + f.astype("<i4").tobytes() + np.uint8(6).tobytes() + \
+            np.zeros(6, "<f4").tobytes()
+    (tmp_path / "m.ply").write_bytes(header.encode() + body)
+    ply = read_ply(tmp_path / "m.ply")
+    np.testing.assert_array_equal(ply.vertices, v)
+    np.testing.assert_array_equal(ply.faces, faces)
+    assert ply.colors is None and ply.normals is None
+
+
+def test_ply_polygons_are_fanned_into_triangles(tmp_path):
+    header = ("ply\nformat binary_little_endian 1.0\nelement vertex 5\nproperty float x\nproperty float y\n"
+              "property float z\nelement face 2\nproperty list uchar int vertex_indices\nend_header\n")
+    v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1]], "<f4")
+    body = v.tobytes() + np.uint8(4).tobytes() + np.array([0, 1, 2, 3], "<i4").tobytes() + \
+        np.uint8(3).tobytes() + np.array([0, 1, 4], "<i4").tobytes()
+    (tmp_path / "q.ply").write_bytes(header.encode() + body)
+    np.testing.assert_array_equal(read_ply(tmp_path / "q.ply").faces, [[0, 1, 2], [0, 2, 3], [0, 1, 4]])

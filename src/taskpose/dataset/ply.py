@@ -85,16 +85,29 @@ def _read_element_binary(fh, count, props, endian, path):
         if len(buf) != dtype.itemsize * count:
             raise InputError("PLY file is truncated", path=path)
         return np.frombuffer(buf, dtype=dtype), None
-    # Face lists: the common case is one uchar count and three indices per face.
-    (name, (ct, it)), = [p for p in props if isinstance(p[1], tuple)] or [(None, (None, None))]
-    if len(props) == 1:
-        tri = np.dtype([("n", endian + ct), ("i", endian + it, (3,))])
-        pos = fh.tell()
-        buf = fh.read(tri.itemsize * count)
-        arr = np.frombuffer(buf, dtype=tri) if len(buf) == tri.itemsize * count else None
-        if arr is not None and np.all(arr["n"] == 3):
-            return None, arr["i"].astype(np.int64)
-        fh.seek(pos)
+    # Face lists: usually every list has the same length (triangles, 6 texture coordinates): read
+    # them as one structured array with the lengths of the first face, and check every count.
+    pos = fh.tell()
+    fields, lengths = [], []
+    for pname, t in props:
+        if isinstance(t, tuple):
+            n = int(np.frombuffer(fh.read(np.dtype(t[0]).itemsize), endian + t[0])[0])
+            fh.read(np.dtype(t[1]).itemsize * n)
+            fields += [(f"{pname}__n", endian + t[0]), (pname, endian + t[1], (n,))]
+            lengths.append((pname, n))
+        else:
+            fh.read(np.dtype(t).itemsize)
+            fields.append((pname, endian + t))
+    fh.seek(pos)
+    rec_dtype = np.dtype(fields)
+    buf = fh.read(rec_dtype.itemsize * count)
+    if len(buf) == rec_dtype.itemsize * count:
+        rec = np.frombuffer(buf, dtype=rec_dtype)
+        names = dict(lengths)
+        key = "vertex_indices" if "vertex_indices" in names else "vertex_index"
+        if all(np.all(rec[f"{pname}__n"] == n) for pname, n in lengths) and names.get(key) == 3:
+            return None, rec[key].astype(np.int64)
+    fh.seek(pos)
     faces = []
     for _ in range(count):
         for pname, t in props:
