@@ -203,3 +203,14 @@ def test_describe_cloud_and_roundtrip(tmp_path):
         describe_cloud(PointCloud(pts, None, None, "model"), 0.002, 0.01, color=True)
     with pytest.raises(InputError, match="radius"):
         describe_cloud(cloud, 0.002, 0.0)
+
+
+def test_describe_cloud_uses_given_normals_and_fills_the_missing():
+    mesh = trimesh.creation.icosphere(4, radius=0.03)
+    pts, faces = trimesh.sample.sample_surface(mesh, 6000, seed=10)
+    given = mesh.face_normals[faces].copy()
+    given[:50] = np.nan
+    f = describe_cloud(PointCloud(pts, given, None, "model"), 0.0015, 0.01, n_keypoints=200)
+    assert np.isfinite(f.normals).all()
+    # Outward everywhere: the given normals are, and the filled ones follow the model rule.
+    assert ((f.normals * f.keypoints).sum(axis=1) > 0.9 * np.linalg.norm(f.keypoints, axis=1)).all()

@@ -147,7 +147,8 @@ def describe_cloud(cloud: PointCloud, voxel: float | None, radius: float, *, key
         many keypoints (the paper: 1,000-3,000 per model)
     normal_k, normal_radius : neighbourhood of the normal plane fit (:func:`estimate_normals`;
         default 16 nearest neighbours)
-    use_cloud_normals : bool; use the cloud's own normals (voxel-averaged) when it has them
+    use_cloud_normals : bool; use the cloud's own normals (voxel-averaged) when it has them;
+        voxels where they are NaN or cancel out get estimated ones
     viewpoint : (3,) float, optional; orient estimated normals towards it. Default: the
         origin when ``cloud.frame == "sensor"``
     outward : bool, optional; orient estimated normals outwards (closed models). Default:
@@ -171,14 +172,20 @@ def describe_cloud(cloud: PointCloud, voxel: float | None, radius: float, *, key
     else:
         voxel = 0.0
         pts, nrm, col = cloud.points, cloud.normals, cloud.colors
-    if nrm is None or not use_cloud_normals:
+    missing = None if nrm is None or not use_cloud_normals else ~np.isfinite(nrm).all(axis=1)
+    if missing is None or missing.any():
         if viewpoint is None and outward is None:
             if cloud.frame == "sensor":
                 viewpoint = np.zeros(3)
             elif cloud.frame == "model":
                 outward = True
-        nrm = estimate_normals(pts, radius=normal_radius, k=normal_k, viewpoint=viewpoint,
-                               outward=bool(outward))
+        estimated = estimate_normals(pts, radius=normal_radius, k=normal_k, viewpoint=viewpoint,
+                                     outward=bool(outward))
+        if missing is None:
+            nrm = estimated
+        else:
+            # Voxels whose given normals cancel out (both sides of a thin wall) or were NaN.
+            nrm = np.where(missing[:, None], estimated, nrm)
     if keypoint_voxel is None:
         keypoint_voxel = keypoint_voxel_for(pts, n_keypoints)
     keypoint_voxel = as_radius(keypoint_voxel, name="keypoint_voxel")
