@@ -224,3 +224,14 @@ def test_cli_build(tmp_path, task_models, capsys):
     assert main(args) == 0  # complete: reused
     assert main(["dataset", "build", "-o", str(tmp_path / "x"), "--parts", "gearbox"]) == 2
     assert "unknown parts" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_two_workers_build_the_same_dataset(clean, task_models, tmp_path):
+    out = tmp_path / "par"
+    build_dataset(out, images_per_setting=1, seed=5, workers=2, parts=[PART, "motor_cap_1"], model_views=6,
+                  noise=NOISELESS, task_models=task_models, progress=False, log=lambda *a: None)
+    for f in sorted((clean / "test").rglob("*.png")) + sorted((clean / "test").rglob("*.json")):
+        assert (out / f.relative_to(clean)).read_bytes() == f.read_bytes(), f.name
+    for f in sorted((clean / "models_reconstructed").glob("*.ply")):
+        assert (out / f.relative_to(clean)).read_bytes() == f.read_bytes()

@@ -383,7 +383,7 @@ def build_dataset(out, *, images_per_setting: int = 50, seed: int = 0, workers: 
         info_path.unlink()  # growing an existing build: it is incomplete until the end
     cfg_dict = {**asdict(cfg), "parts": list(cfg.parts), "settings": list(cfg.settings)}
 
-    jobs = []
+    jobs = []  # the long jobs first (task models, then model fusion), so no worker idles at the end
     clouds_dir = out / "models_reconstructed"
     for k, name in enumerate(cfg.parts):
         if not (clouds_dir / f"obj_{_part_specs(cfg.parts)[k].obj_id:06d}.ply").is_file():
@@ -396,7 +396,7 @@ def build_dataset(out, *, images_per_setting: int = 50, seed: int = 0, workers: 
         dst = out / "tasks" / f"{task.name}.npz"
         if not (source_dir / f"{task.name}.npz").is_file() and not dst.is_file():
             dst.parent.mkdir(parents=True, exist_ok=True)
-            jobs.append({"kind": "task", "task": task.name, "path": str(dst), "seed": cfg.seed})
+            jobs.insert(0, {"kind": "task", "task": task.name, "path": str(dst), "seed": cfg.seed})
     log_path = state / "records.jsonl"
     done = _read_records(log_path)
     for k, name in enumerate(cfg.parts):
