@@ -199,3 +199,18 @@ def test_committed_fixture_loads():
     assert (t.task, t.setting) == ("task1", "occ")
     assert ds.depth(1, 0).max() > 0.3
     assert len(ds.model_cloud(1)) > 10
+
+
+def test_pcd_binary_compressed_through_open3d(tmp_path):
+    import open3d as o3d
+
+    rng = np.random.default_rng(0)
+    p = rng.normal(size=(50, 3))
+    c = rng.random((50, 3))
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p))
+    pc.colors = o3d.utility.Vector3dVector(c)
+    o3d.io.write_point_cloud(str(tmp_path / "c.pcd"), pc, compressed=True)
+    assert b"binary_compressed" in (tmp_path / "c.pcd").read_bytes()[:300]
+    d = read_pcd(tmp_path / "c.pcd")
+    np.testing.assert_allclose(d.points, p, atol=1e-6)  # float32 in the file, order kept
+    np.testing.assert_allclose(d.colors / 255.0, c, atol=1 / 255)
