@@ -172,14 +172,19 @@ def bench_large(n, full=True, eval_rows=None):
     per_eval = t * n / eval_rows
     q = ts[rows[:300]]
     ex = kernel.predict_sums(q, ts, npos, h)
-    lo = kernel.predict_sums_local(q, ts, npos, h, 6.0)
+    lo = kernel.predict_sums_local(q, ts, npos, h, 6.0, return_counts=True)
+    kept = lo[:, 3]
     dp = np.abs(ex[:, 0] / (ex[:, 0] + ex[:, 1]) - lo[:, 0] / (lo[:, 0] + lo[:, 1]))
+    per_sub = t * 100_000 / eval_rows
     print(f"fit N={n}: one local LOO evaluation over {eval_rows} of {n} rows took {t:.1f} s -> "
           f"{per_eval:.0f} s per full evaluation; at ~15 evaluations after a warm start about "
-          f"{15 * per_eval / 60:.0f} min (extrapolated, not run) [goal < 30 min]; cut-off max |dp| {dp.max():.1e}")
+          f"{15 * per_eval / 60:.0f} min (extrapolated, not run) [goal < 30 min]; with loo_subsample=100000 "
+          f"about {15 * per_sub / 60:.0f} min; mean {sums.shape[0] and kept.mean():.0f} neighbours; "
+          f"cut-off max |dp| {dp.max():.1e} over 300 samples")
 
 
 def main():
+    sys.stdout.reconfigure(line_buffering=True)
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="skip N >= 100,000 and the statsmodels run")
     ap.add_argument("--skip-1e6", action="store_true")

@@ -1,7 +1,6 @@
 """The success model against independent references (paper Sec. 3.1, eqs. prob_grasp and G6D)."""
 import json
 import warnings
-import zipfile
 
 import numpy as np
 import pytest
@@ -350,7 +349,6 @@ def test_load_rejects_garbage(tmp_path):
         SuccessModel.load(path)
     with pytest.raises(InputError, match="not found"):
         SuccessModel.load(tmp_path / "missing.npz")
-    assert zipfile  # the module is what np.load raises through
 
 
 # ----------------------------------------------------------------------------- bad input
