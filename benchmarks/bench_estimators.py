@@ -3,9 +3,10 @@
 Scenes: each of the four parts on a table beside a second part (640 x 480,
 whole image, 0.5 mm depth noise), ray-cast from above. Model clouds are
 fused from views of the upper hemisphere, like the dataset's reconstructions.
-The SHOT feature stage of the scene is computed once per image and shared by
-the six correspondence methods (as ``run_estimation`` would cache it); its
-time, measured in the same run, is the baseline of the ratios. PPF and FPFH
+The SHOT feature stage of the scene and its matching to the model are
+computed once per image and shared by the six correspondence methods (they
+use the same stage parameters, so the same model features); that time,
+measured in the same run, is the baseline of the ratios. PPF and FPFH
 run on the raw scene (their own features included in their time).
 
 Usage: python benchmarks/bench_estimators.py [--images-per-part N] [--methods a,b]
@@ -24,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from estimator_synth import adi, fused_model_cloud, random_pose, render_scene  # noqa: E402
 from taskpose.estimators import get_estimator  # noqa: E402
 from taskpose.estimators.refine import icp_refine  # noqa: E402
+from taskpose.estimators.stage import match_features  # noqa: E402
 from taskpose.parts import PART_NAMES, part_mesh  # noqa: E402
 
 METHODS = ["ransac", "nnsr", "hg", "st", "gc", "si", "ppf", "fpfh"]
@@ -58,9 +60,10 @@ def main(argv=None):
                     if shared is None:
                         t0 = time.perf_counter()
                         shared = est.describe_scene(scene)
+                        corr = match_features(shared, est.model_features_)
                         feature_times.append(time.perf_counter() - t0)
                     t0 = time.perf_counter()
-                    r = est.estimate_features(shared)
+                    r = est.estimate_features(shared, corr)
                 else:
                     t0 = time.perf_counter()
                     r = est.estimate(scene)
@@ -76,7 +79,7 @@ def main(argv=None):
             print(f"  {name} image {i}: {len(scene)} points, {len(shared) if shared is not None else 0} keypoints",
                   file=sys.stderr)
     base = float(np.median(feature_times)) if feature_times else float("nan")
-    print(f"\nscene feature stage (SHOT, shared by ransac..si): median {base:.3f} s/image over {n_images} images\n")
+    print(f"\nscene features + matching (SHOT, shared by ransac..si): median {base:.3f} s/image over {n_images} images\n")
     print(f"{'method':8s} {'median s':>9s} {'x features':>10s} {'+ICP s':>8s} {'x features':>10s} "
           f"{'ADI<10% (after ICP)':>20s}")
     for m in methods:

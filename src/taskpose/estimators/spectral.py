@@ -42,11 +42,21 @@ def rigidity_affinity(src, dst, descriptor_similarity=None, min_affinity: float 
 
 
 def principal_eigenvector(M, *, tol: float = 1e-7, max_iter: int = 500) -> np.ndarray:
-    """Principal eigenvector of a non-negative symmetric matrix by power iteration, (N,) >= 0, unit norm.
+    """Principal eigenvector of a non-negative symmetric matrix, (N,) >= 0, unit norm.
 
-    The start vector is uniform, so the result is deterministic.
+    Lanczos (``scipy.sparse.linalg.eigsh``, largest algebraic eigenvalue) from a
+    uniform start vector, so the result is deterministic; power iteration when
+    Lanczos does not converge. By Perron-Frobenius the vector can be taken >= 0.
     """
     n = M.shape[0]
+    if n > 2:
+        from scipy.sparse.linalg import ArpackNoConvergence, eigsh
+        try:
+            _, vec = eigsh(np.asarray(M, dtype=np.float64), k=1, which="LA", v0=np.ones(n), tol=1e-10)
+            v = np.abs(vec[:, 0])
+            return v / np.linalg.norm(v)
+        except ArpackNoConvergence:
+            pass
     v = np.full(n, 1.0 / np.sqrt(n), dtype=np.float64)
     Mf = np.asarray(M, dtype=np.float32)
     for _ in range(max_iter):
