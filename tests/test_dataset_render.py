@@ -208,3 +208,23 @@ def test_scaled_camera_keeps_pixel_centres():
     assert (half.width, half.height) == (424, 240)
     # The optical centre stays where it was in continuous image coordinates.
     assert (half.K[0, 2] + 0.5) == pytest.approx((CAM.K[0, 2] + 0.5) / 2)
+
+
+def test_cast_shadow_of_a_box_in_the_colour_image():
+    """Light towards (1, 0, 1): a 0.1 m cube at the origin shadows the table over -0.15 < x < -0.05."""
+    table = _plate((3, 3), 0.0)
+    box = trimesh.creation.box((0.1, 0.1, 0.1))
+    T = np.eye(4)
+    T[2, 3] = 0.05
+    r = Renderer([table, SceneObject(box, T, np.array([128, 128, 128], np.uint8), 2, "box")])
+    T_ws = _camera_at(0.6)
+    out = r.render(CAM, T_ws, light_dir=(1.0, 0.0, 1.0), rng=0)
+
+    def gray_at(x, y=0.0):
+        p = np.linalg.inv(T_ws) @ [x, y, 0.0, 1.0]
+        u, v = (CAM.K @ (p[:3] / p[2]))[:2].round().astype(int)
+        return out.rgb[v - 2:v + 3, u - 2:u + 3].mean()
+
+    shadowed, lit_left, lit_right = gray_at(-0.1), gray_at(-0.2), gray_at(0.0, 0.1)
+    assert lit_left - shadowed == pytest.approx(0.45 * np.cos(np.pi / 4) * 128, abs=6)
+    assert lit_right == pytest.approx(lit_left, abs=4)

@@ -164,10 +164,24 @@ class Renderer:
         cos[~hit] = 0
         out = Render(depth, label, n_s.astype(np.float32), cos.astype(np.float32))
         if color:
-            light_s = R_sw @ (np.asarray(light_dir, dtype=np.float64) / np.linalg.norm(light_dir))
+            light_w = np.asarray(light_dir, dtype=np.float64) / np.linalg.norm(light_dir)
+            light_s = R_sw @ light_w
             albedo = np.array([o.color for o in self.objects] + [(0, 0, 0)], dtype=np.float64)
-            out.rgb = shade(albedo[np.where(label >= 0, label, -1)], n_s, cos, light_s, hit, rng)
+            d_world = _sensor_directions(tuple(camera.K.reshape(-1)), (0, 0, camera.width, camera.height)) \
+                @ T[:3, :3].T.astype(np.float32)
+            lit = ~self._in_shadow(T[:3, 3], d_world, t, n_s @ R_sw.astype(np.float32), hit, light_w)
+            out.rgb = shade(albedo[np.where(label >= 0, label, -1)], n_s, cos, light_s, hit, rng, lit=lit)
         return out
+
+    def _in_shadow(self, origin, d_world, t, normals_world, hit, light_w):
+        """(H, W) bool: hit points from which the directional light is blocked (cast shadows)."""
+        tt = np.where(hit, t, 0.0).astype(np.float32)
+        p = d_world * tt[..., None]
+        p += normals_world * np.float32(2e-4)  # leave the surface, or it shadows itself
+        p += origin.astype(np.float32)
+        shadow_rays = np.concatenate([p, np.broadcast_to(light_w.astype(np.float32), p.shape)], axis=-1)
+        blocked = self._scene.test_occlusions(self._o3d.core.Tensor(shadow_rays)).numpy()
+        return blocked.astype(bool) & hit
 
     def silhouette(self, index: int, camera: Camera, T_world_sensor):
         """The full (unoccluded) silhouette of object ``index``, including outside the image.
@@ -241,7 +255,7 @@ class Renderer:
         return t < dist[:, 0] - 1e-3
 
 
-def shade(albedo, normals, cos_view, light_sensor, hit, rng=None, ambient=0.3, image_noise=2.5):
+def shade(albedo, normals, cos_view, light_sensor, hit, rng=None, ambient=0.3, image_noise=2.5, lit=None):
     """Lambertian shading under a directional light and a head light, with pixel noise.
 
     Parameters
@@ -252,6 +266,7 @@ def shade(albedo, normals, cos_view, light_sensor, hit, rng=None, ambient=0.3, i
     light_sensor : (3,) unit direction towards the light, sensor frame
     hit : (H, W) bool
     rng : numpy Generator, int or None (noise)
+    lit : (H, W) bool or None, where the directional light reaches (False: in a cast shadow)
 
     Returns
     -------
@@ -259,6 +274,8 @@ def shade(albedo, normals, cos_view, light_sensor, hit, rng=None, ambient=0.3, i
     """
     rng = np.random.default_rng(rng)
     lam = np.clip(normals @ np.asarray(light_sensor, dtype=np.float32), 0, None)
+    if lit is not None:
+        lam = lam * lit
     intensity = ambient + 0.45 * lam + 0.35 * cos_view
     img = albedo.astype(np.float32) * intensity[..., None]
     img[~hit] = 12.0  # the far background of the room
