@@ -22,7 +22,6 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
-import numpy as np
 
 os.environ.setdefault("TASKPOSE_PROGRESS", "0")
 

@@ -10,7 +10,7 @@ import trimesh
 
 from taskpose.cloud import PointCloud
 from taskpose.dataset import Camera, GtInstance, Target, load_dataset
-from taskpose.dataset.bop import (models_info_entry, pose_from_bop, pose_to_bop, read_depth_png, write_depth_png,
+from taskpose.dataset.bop import (models_info_entry, pose_from_bop, pose_to_bop, write_depth_png,
                                   write_json, write_models)
 from taskpose.dataset.camera import D415_848x480, depth_to_points, project
 from taskpose.dataset.ply import read_ply, write_ply
