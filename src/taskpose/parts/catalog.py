@@ -150,7 +150,7 @@ _SPECS = {
     "motor_frame": FlangedPart(
         name="motor_frame", flange="rect", flange_size=(0.150, 0.104), flange_t=0.012, corner_r=0.008,
         boss_r=0.030, boss_w=0.030, boss_h=0.034, pad_h=0.016, finger_gap=0.0007,
-        pin_x=0.060, hole_r=0.00525, hole_chamfer=0.0009,
+        pin_x=0.060, hole_r=0.0053, hole_chamfer=0.0012,
         bolt_holes=tuple((sx * 0.060, sy * 0.038, 0.0045) for sx in (-1, 1) for sy in (-1, 1)),
         bore_r=0.022, ribs=True, spigot_r=0.030, spigot_len=0.005, spigot_chamfer=0.0002),
     "motor_cap_2": FlangedPart(

@@ -51,9 +51,9 @@ _BLOCKS = {
     # radial clearances 0.10-0.25 mm (diametral 0.2-0.5 mm), chamfered
     "motor_cap_1": BlockSpec(bore_clearance=0.0001, bore_chamfer=0.0005, pin_r=0.0040, pin_height=0.0060,
                              pin_chamfer=0.0001),
-    "motor_frame": BlockSpec(bore_clearance=0.00015, bore_chamfer=0.0010, pin_r=0.0050, pin_height=0.0050,
+    "motor_frame": BlockSpec(bore_clearance=0.00025, bore_chamfer=0.0018, pin_r=0.0050, pin_height=0.0050,
                              pin_chamfer=0.0002, size=(0.20, 0.14, 0.06)),
-    "motor_cap_2": BlockSpec(bore_clearance=0.0001, bore_chamfer=0.0015, pin_r=0.0040, pin_height=0.0060,
+    "motor_cap_2": BlockSpec(bore_clearance=0.0001, bore_chamfer=0.0025, pin_r=0.0040, pin_height=0.0060,
                              pin_chamfer=0.0006),
 }
 

@@ -1,17 +1,39 @@
 """A MuJoCo cell that runs one task and implements ``taskpose.sampling.setup.Setup``.
 
-The robot program (paper Sec. 4: close, lift, carry, descend, release) is a
-fixed sequence of waypoints; only the grasp waypoint moves, to the commanded
-``T_world_grasp_cmd``. The arm is a mocap body the gripper is welded to (a
-stiff position-controlled arm); the jaws are force driven with a ramp to the
+The robot program (paper Sec. 4: approach, close, lift, carry, descend,
+release, retreat) is a fixed sequence of waypoints; only the grasp waypoint
+moves, to the commanded ``T_world_grasp_cmd``. The arm is six position-servoed
+joints (stiff like a UR5 under position control, compliant across the jaws
+like its printed finger flange); the jaws are force driven with a ramp to the
 full grip force (pneumatic PGN-100, about 600 N), synchronised by an equality
-constraint. The wrist force is the tared reading of a force sensor between the
-arm's flange and the gripper (what a wrist F/T sensor measures); each stage
-reports its maximum norm.
+constraint and speed limited by their flow restrictors (joint damping). The
+wrist force is the tared reading of a force sensor between the arm and the
+gripper (what a wrist F/T sensor measures, including the inertia of the
+gripper and the part); each stage reports its maximum norm.
 
+How the program fails, by design of the parts, fingers and fixtures
+(``taskpose.parts``), in the canonical grasp frame (x closing axis, z up):
+
+- tx: the jaws centre the part along x (pushing it along the start rails) up to
+  their opening margin; beyond it a finger lands on the boss (grasp force).
+- tz < 0: the finger tips (0.2-1.1 mm above the flange at the canonical grasp)
+  crash onto the flange; ry: the tilted fingers' outer tip corners do the same;
+  rx: the narrow finger tips do the same at larger tilts, and the tilted spigot
+  misses its bore.
+- ty, rz: the spigot and the anti-rotation pin enter their chamfered bore and hole
+  while the part is held; a lateral error within the chamfers is taken up by the
+  compliant flange, beyond it (or a yaw beyond the clearances) the part is pushed
+  onto the block (install force).
+- tz > 0: the part sits lower in the hand and is pressed onto the block before
+  the jaws open at the release height (install force).
+- Task 4: the long jaws come down on the start posts (ty), the finger tips on the
+  table (tz < 0) or the pads above the plate (tz > 0, dropped), the tilted
+  fingers on the pedestal; the plate must come to rest inside the container.
+
+Friction is Coulomb, rubber pads 1.0, with noslip: a part grasped off stays off.
 DetectMarker and the installed pose come from the wrist camera: the cell
 renders the scene (``MUJOCO_GL=egl``), adds sensor noise and detects the ArUco
-marker with ``taskpose.sampling.marker``, averaging a few frames.
+marker with ``taskpose.sampling.marker``.
 """
 from __future__ import annotations
 

@@ -2,15 +2,16 @@
 
 The cell: a table; the start stand with the part on it; the motor block the
 part installs on (tasks 1-3) or the container (task 4); a gripper on a
-position-controlled arm (a mocap body the gripper is welded to, stiff like a
-UR5 under position control), whose jaws are force-driven and synchronised
-(pneumatic PGN-100); a wrist force sensor; a wrist camera; an ArUco marker
-textured on the part's top face.
+position-servoed arm (six joints, stiff except across the jaws), whose jaws
+are force driven and synchronised (pneumatic PGN-100); a wrist force sensor;
+a wrist camera; an ArUco marker plate on the part's top face.
 
 Physics settings follow the measurements in DESIGN.md (simulation notes):
 1 ms steps, ``implicitfast``, Newton, elliptic cones, impratio 1, 10 noslip
-iterations, stiff contacts. Friction is Coulomb with noslip, so a part grasped
-off stays off (no creep into alignment), which is what the rubber pads do.
+iterations, stiff contacts (solimp widths 0.5-1 mm: narrower ones let the
+pads creep under static friction, which broke the grip). Friction is Coulomb
+with noslip, so a part grasped off stays off (no creep into alignment), which
+is what the rubber pads do.
 Collision geometry is convex pieces exact at holes and pins
 (``taskpose.parts.collision``); every visual geom is in group 0, collision
 geoms in group 3 (not rendered).
@@ -101,7 +102,7 @@ _FOOT_R = 0.002
 
 #: Servo stiffness of the arm: lateral (y, across the jaws; N/m), along x and z (N/m),
 #: rotational (N m/rad); damping near critical for the gripper's 1.85 kg.
-LATERAL_STIFFNESS = 1.0e5
+LATERAL_STIFFNESS = 5.0e4
 AXIAL_STIFFNESS = 2.0e6
 ROTATIONAL_STIFFNESS = 3.0e3
 ARM_JOINTS = ("arm_x", "arm_y", "arm_z", "arm_rz", "arm_ry", "arm_rx")
