@@ -62,6 +62,8 @@ def test_benchmark_calls_estimation_then_evaluates(tmp_path, fake_env, monkeypat
         calls.append((method, workers))
         out_csv.parent.mkdir(parents=True, exist_ok=True)
         out_csv.write_text(csv_path.read_text())
+        out_csv.with_name(out_csv.stem + ".failures.csv").write_text(
+            "scene_id,im_id,obj_id,reason,time\n1,5,1,too few correspondences (2 < 3),0.4\n")
 
     import taskpose.estimators as est_pkg
 
@@ -72,3 +74,6 @@ def test_benchmark_calls_estimation_then_evaluates(tmp_path, fake_env, monkeypat
     assert rc == 0 and calls == [("gc", 1), ("hg", 1)]
     doc = json.loads((out / "summary.json").read_text())
     assert doc["benchmark"]["methods"] == ["gc", "hg"] and (out / "report.html").is_file()
+    assert doc["results"][0]["estimator_failures"] == {"n": 1, "reasons": {"too few correspondences (2 < 3)": 1}}
+    assert doc["results"][0]["mean_time_s"] == pytest.approx(0.5)  # bop_row writes 0.5 s
+    assert "too few correspondences (2 &lt; 3)" in (out / "report.html").read_text()

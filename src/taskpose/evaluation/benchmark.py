@@ -121,6 +121,24 @@ def task_facts(ctx: EvaluationContext) -> dict:
     return out
 
 
+def estimator_failures(results_path, top=10) -> dict:
+    """The failures sidecar ``<stem>.failures.csv`` that ``run_estimation`` writes beside its CSV.
+
+    Returns {"n": count, "reasons": {reason: count}} (the ``top`` most common), empty counts when absent.
+    """
+    p = Path(results_path)
+    side = p.with_name(p.stem + ".failures.csv")
+    if not p.is_file() or not side.is_file():
+        return {"n": 0, "reasons": {}}
+    counts = {}
+    with open(side, newline="", encoding="utf-8", errors="replace") as fh:
+        for rec in csv.DictReader(line for line in fh if not line.startswith("#")):
+            reason = (rec.get("reason") or "unknown").strip()[:120]
+            counts[reason] = counts.get(reason, 0) + 1
+    ranked = sorted(counts.items(), key=lambda kv: -kv[1])
+    return {"n": int(sum(counts.values())), "reasons": dict(ranked[:top])}
+
+
 def _unique_names(results):
     """Two files naming the same method become ``name`` and ``name-2``."""
     seen, out = {}, []
@@ -225,6 +243,9 @@ def evaluate(dataset, results, out, *, models=None, targets=None, n_boot=1000, s
             files.append({"method": res.method, "path": res.path, "name": p.name,
                           "sha256": sha256_file(p) if p.is_file() else None,
                           "estimates_read": len(res.estimates), "rows_rejected": len(res.defects),
+                          "estimator_failures": estimator_failures(p),
+                          "mean_time_s": float(np.mean(times)) if (times := [e.time_s for e in res.estimates
+                                                                              if e.time_s >= 0]) else None,
                           "defects": res.defect_counts(), "matching": counts.to_dict(),
                           "row_status": {s: sum(r["status"] == s for r in mine)
                                          for s in dict.fromkeys(r["status"] for r in mine)}})

@@ -106,15 +106,22 @@ def _results_table(doc, defects):
     files = doc.get("results", [])
     kinds = sorted({k for f in files for k in f.get("defects", {})})
     match_keys = ("matched", "missing", "duplicates", "extras", "other_objects", "absent_images", "gt_missing")
-    head = ["method", "file", "estimates read", "rows rejected"] + [f"rejected: {k}" for k in kinds] + list(match_keys)
+    head = (["method", "file", "estimates read", "estimator failures", "mean time (s)", "rows rejected"]
+            + [f"rejected: {k}" for k in kinds] + list(match_keys))
     out = ["<table><tr>" + "".join(f"<th>{escape(h)}</th>" for h in head) + "</tr>"]
     for f in files:
         cells = [escape(str(f.get("method"))), escape(str(f.get("name"))), _fmt(f.get("estimates_read")),
+                 _fmt(f.get("estimator_failures", {}).get("n")), _fmt(f.get("mean_time_s")),
                  _fmt(f.get("rows_rejected"))] + [_fmt(f.get("defects", {}).get(k, 0)) for k in kinds] + \
                 [_fmt(f.get("matching", {}).get(k, 0)) for k in match_keys]
         out.append("<tr>" + "".join(f"<td class='l'>{c}</td>" if i < 2 else f"<td>{c}</td>"
                                     for i, c in enumerate(cells)) + "</tr>")
     out.append("</table>")
+    for f in files:
+        reasons = f.get("estimator_failures", {}).get("reasons", {})
+        if reasons:
+            out.append(f"<p>Estimator failures of {escape(str(f.get('method')))} (most common reasons):</p><ul>"
+                       + "".join(f"<li>{escape(str(r))}: {_fmt(n)}</li>" for r, n in reasons.items()) + "</ul>")
     if defects:
         out.append(f"<p>First {min(len(defects), 50)} of {len(defects)} rejected rows:</p><table>"
                    "<tr><th class='l'>method</th><th class='l'>file</th><th>row</th><th class='l'>kind</th>"
