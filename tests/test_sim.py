@@ -142,3 +142,20 @@ def test_holes_collide_at_their_clearance():
     # within the clearance the pin stands free in its hole; beyond it, it touches the hole's wall
     assert not touches(0.5 * min(clearance, b.bore_clearance))
     assert touches(clearance + 0.05e-3)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", TASKS)
+def test_canonical_always_succeeds_and_every_single_axis_limit_fails(name):
+    """The paper's tuning (Sec. 4): 100/100 at the canonical grasp (here 30), failure at Table 1's limits."""
+    cell, T_mg = _cell(name)
+    rng = np.random.default_rng(11)
+    for _ in range(30):
+        a = run_attempt(cell, T_mg, np.zeros(6), rng)
+        assert (a.status, a.y) == ("valid", 1), a.reason
+    for k in range(6):
+        for side in (0, 1):
+            theta = np.zeros(6)
+            theta[k] = cell.task.limits[k, side]
+            a = run_attempt(cell, T_mg, theta, rng)
+            assert a.status == "valid" and a.y == 0, (k, side)
