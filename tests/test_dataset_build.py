@@ -132,6 +132,11 @@ def test_layout_annotations_and_tasks(clean):
     from scipy.spatial.distance import pdist
 
     assert ds.model_info(4)["diameter"] == pytest.approx(pdist(mesh.vertices).max(), rel=1e-5)
+    # The faceplate turned over about its y axis is itself (through holes); motor cap 1 has no symmetry.
+    sym = ds.model_info(4)["symmetries_discrete"]
+    assert len(sym) == 1
+    np.testing.assert_allclose(sym[0][:3, :3], np.diag([-1.0, 1.0, -1.0]), atol=1e-9)
+    assert len(ds.model_info(1)["symmetries_discrete"]) == 0
     # Task files copy the built-in ones and point at the copied (here provisional) model.
     tasks = ds.tasks()
     assert set(tasks) == {"task1", "task4"}

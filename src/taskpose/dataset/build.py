@@ -189,14 +189,14 @@ def render_image(job: dict) -> dict:
 
 def reconstruct_part(job: dict) -> dict:
     """Fuse the point-cloud model of one part (worker function)."""
-    from .models import reconstruct_model
+    from .models import discrete_symmetries, reconstruct_model
 
     cfg = job["config"]
     spec = _part_specs(tuple(cfg["parts"]))[job["part_index"]]
     cloud = reconstruct_model(spec.mesh, spec.color, rng=item_rng(cfg["seed"], job["seed_index"]),
                               n_views=cfg["model_views"], voxel=cfg["model_voxel"],
                               camera=D415_848x480(cfg["depth_scale"]), noise=StereoNoise(**cfg["noise"]))
-    return {"obj_id": spec.obj_id, "cloud": cloud}
+    return {"obj_id": spec.obj_id, "cloud": cloud, "symmetries": discrete_symmetries(spec.mesh).tolist()}
 
 
 def _work(job: dict):
@@ -423,6 +423,8 @@ def build_dataset(out, *, images_per_setting: int = 50, seed: int = 0, workers: 
                 for _, result in ex.map(_work, jobs, chunksize=1, bar=bar):
                     if "cloud" in result:
                         write_models(out, {}, {result["obj_id"]: result["cloud"]})
+                        with atomic_write(state / f"symmetries_{result['obj_id']:06d}.json") as sym_fh:
+                            json.dump(result["symmetries"], sym_fh)
                     elif "task" in result:
                         pass  # written by the worker; installed below
                     else:
@@ -433,6 +435,13 @@ def build_dataset(out, *, images_per_setting: int = 50, seed: int = 0, workers: 
         finally:
             if executor is None:
                 ex.close()
+    # models_info.json again, now with the symmetries found beside the model fusion.
+    symmetries = {}
+    for s in specs:
+        p = state / f"symmetries_{s.obj_id:06d}.json"
+        if p.is_file():
+            symmetries[s.obj_id] = np.asarray(json.loads(p.read_text()), dtype=np.float64).reshape(-1, 4, 4)
+    write_models(out, meshes, symmetries=symmetries)
     task_report = install_task_models(out, tasks, source_dir, seed=cfg.seed)
     info = _write_annotations(out, cfg, done, task_report)
     info["build_seconds"] = round(time.time() - t0, 1)

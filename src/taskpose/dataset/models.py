@@ -20,7 +20,7 @@ from .camera import Camera, D415_848x480, depth_to_points
 from .noise import StereoNoise, apply_noise
 from .render import Renderer, SceneObject
 
-__all__ = ["fibonacci_directions", "voxel_merge", "reconstruct_model", "crop_camera"]
+__all__ = ["fibonacci_directions", "voxel_merge", "reconstruct_model", "crop_camera", "discrete_symmetries"]
 
 
 def fibonacci_directions(n: int) -> np.ndarray:
@@ -144,3 +144,72 @@ def reconstruct_model(mesh, color, *, rng=None, n_views: int = 48, distance: flo
     n = np.asarray(pc.normals)
     n *= np.where((n * v[keep]).sum(1) < 0, -1.0, 1.0)[:, None]  # towards the cameras that saw the point
     return PointCloud(p[keep], n, c[keep], "model")
+
+
+def discrete_symmetries(mesh, tol: float = 2e-4, orders=(2, 3, 4, 6), spacing: float = 2e-3) -> np.ndarray:
+    """Rotational symmetries of a mesh about its bounding-box axes (BOP's ``symmetries_discrete``).
+
+    A rotation S by 2 pi k / n (n in ``orders``) about a line parallel to the
+    model's x, y or z axis through the bounding-box centre is a symmetry when
+    every point sampled on the surface, moved by S, lies within ``tol`` of the
+    surface (the maximum surface distance, an exact test for an isometry of a
+    closed surface up to the sampling). The accepted rotations are closed
+    under composition (the group they generate), identity excluded.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh, metres, model frame
+    tol : m; the default 0.2 mm keeps exact symmetries and rejects millimetre
+        features (an anti-rotation hole) that make a part asymmetric
+
+    Returns
+    -------
+    (S, 4, 4) float64, metres
+    """
+    import open3d as o3d
+
+    from .bop import sample_mesh_cloud
+
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(v.astype(np.float32)), o3d.core.Tensor(f.astype(np.uint32)))
+    pts = sample_mesh_cloud(v, f, spacing=spacing, seed=0, max_points=50_000).points
+    center = 0.5 * (v.min(0) + v.max(0))
+
+    def about(axis, angle):
+        import cv2
+
+        R, _ = cv2.Rodrigues(np.asarray(axis, dtype=np.float64) * angle)
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, center - R @ center
+        return T
+
+    coarse = pts[np.random.default_rng(0).choice(len(pts), min(len(pts), 2000), replace=False)]
+
+    def is_symmetry(T):
+        for p in (coarse, pts):  # most candidates fail on a few points already
+            moved = p @ T[:3, :3].T + T[:3, 3]
+            if float(scene.compute_distance(o3d.core.Tensor(moved.astype(np.float32))).numpy().max()) > tol:
+                return False
+        return True
+
+    found = []
+    for axis in np.eye(3):
+        for n in orders:
+            for k in range(1, n):
+                T = about(axis, 2 * np.pi * k / n)
+                if not any(np.allclose(T, S, atol=1e-9) for S in found) and is_symmetry(T):
+                    found.append(T)
+    # Close under composition.
+    group = [np.eye(4)] + found
+    grew = True
+    while grew:
+        grew = False
+        for A in list(group):
+            for B in list(group):
+                C = A @ B
+                if not any(np.allclose(C, G, atol=1e-6) for G in group):
+                    group.append(C)
+                    grew = True
+    return np.asarray(group[1:], dtype=np.float64).reshape(-1, 4, 4)
