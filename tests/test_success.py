@@ -380,3 +380,27 @@ def test_bad_input_is_a_clear_error(theta, y, kwargs, match):
 def test_unfitted_model_says_so():
     with pytest.raises(RuntimeError, match="not fitted"):
         SuccessModel().predict_proba(np.zeros((1, 6)))
+
+
+def test_local_cutoff_with_wrapped_rotations_matches_exact():
+    # the grid's scalar branch (WRAP and FOURIER axes) against the exact vectorised kernels
+    rng = np.random.default_rng(17)
+    theta, y = random_data(rng, 1500)
+    order = np.argsort(1 - y, kind="stable")
+    ts, npos = theta[order], int(y.sum())
+    for h in (np.array([0.002, 0.003, 0.004, 0.5, 1.0, 3.0]), np.array([0.002, 0.003, 0.004, 0.5, 0.3, 12.0])):
+        # the two forms differ by constant factors per axis, which cancel in p and ∂p/∂log h
+        exact = _p_and_dp(kernel.loo_sums(ts, npos, h)[0])
+        wide = _p_and_dp(kernel.loo_sums_local(ts, npos, h, radius=40.0))
+        np.testing.assert_allclose(wide[0], exact[0], rtol=1e-9)
+        np.testing.assert_allclose(wide[1], exact[1], rtol=1e-7, atol=1e-12)
+        q = random_data(rng, 200)[0]
+        a = kernel.predict_sums_local(q, ts, npos, h, radius=40.0)
+        b = kernel.predict_sums(q, ts, npos, h)
+        np.testing.assert_allclose(a[:, 0] / (a[:, 0] + a[:, 1]), b[:, 0] / (b[:, 0] + b[:, 1]), rtol=1e-9)
+
+
+def _p_and_dp(sums):
+    b = sums[:, 0] + sums[:, 7]
+    p = sums[:, 0] / b
+    return p, (sums[:, 1:7] - p[:, None] * (sums[:, 1:7] + sums[:, 8:14])) / b[:, None]

@@ -24,10 +24,11 @@ bandwidth ``h`` by :func:`plan_axes`:
 ``CONST``
     for h >= ``H_CONST`` that series is 1 to double precision: the axis drops out.
 
-Three compiled variants sum the pairs: ``plain`` (every axis PLAIN or CONST:
-one exponential per pair), ``wrapped`` (rotations with their copies, two more
-exponentials per rotation axis, the copies beyond ±1 by recurrence) and a
-scalar ``general`` one (any forms; used by the neighbour-grid kernels).
+Two vectorised variants sum all pairs: ``plain`` (every axis PLAIN or CONST:
+one exponential per pair) and ``wrapped`` (rotations with their copies, two
+more exponentials per rotation axis, the copies beyond ±1 by recurrence). The
+neighbour-grid kernel has a vectorised plain branch and a scalar branch for
+any other forms (``_pair_general``, with the theta series for FOURIER axes).
 
 The LOO kernels also return the derivatives of every sum with respect to the
 log-bandwidths, computed in the same pass, for the L-BFGS bandwidth search.
@@ -308,48 +309,6 @@ def _pair_general(X, j, x, h, modes, coef, g):
     return math.exp(-0.5 * q) * f
 
 
-@nb.njit(parallel=True, **_NB)
-def _loo_general(X, npos, rows, h, modes, coef, out):
-    """LOO sums at samples ``rows`` for any axis modes. X (6, N) raw θ, positives first."""
-    n = X.shape[1]
-    for r in nb.prange(rows.shape[0]):
-        i = rows[r]
-        x = X[:, i].copy()
-        g = np.zeros(6)
-        acc = np.zeros(14)
-        for j in range(n):
-            if j == i:
-                continue
-            w = _pair_general(X, j, x, h, modes, coef, g)
-            base = 0 if j < npos else 7
-            acc[base] += w
-            for k in range(6):
-                acc[base + 1 + k] += w * g[k]
-        for k in range(14):
-            out[r, k] = acc[k]
-
-
-@nb.njit(parallel=True, **_NB)
-def _predict_general(Xq, X, npos, h, modes, coef, out):
-    n = X.shape[1]
-    for i in nb.prange(Xq.shape[1]):
-        x = Xq[:, i].copy()
-        g = np.zeros(6)
-        sp = 0.0
-        sn = 0.0
-        s2 = 0.0
-        for j in range(n):
-            w = _pair_general(X, j, x, h, modes, coef, g)
-            if j < npos:
-                sp += w
-            else:
-                sn += w
-            s2 += w * w
-        out[i, 0] = sp
-        out[i, 1] = sn
-        out[i, 2] = s2
-
-
 @nb.njit(inline="always", **_NB)
 def _wrap_axis(d, inv, tt, c, wide):
     """One rotation axis summed over its copies j = 0, ±1, ..., ±J, branch-free inside.
@@ -485,10 +444,6 @@ def _wrapped_args(theta, h, modes):
     return Z, R, inv, tt, cc
 
 
-def _uses_wrapped(modes):
-    return True     # FOURIER axes (h < H_CONST) are summed with 13 copies: see _wrap_axis
-
-
 def _wide(h, modes):
     return bool(np.any((modes[3:] != CONST) & (h[3:] > H_FOURIER)))
 
@@ -527,11 +482,9 @@ def loo_sums(theta, npos, h, rows=None):
     out = np.empty((rows.shape[0], 14))
     if np.all((modes == PLAIN) | (modes == CONST)):
         _loo_plain(_scaled(theta, h, modes), int(npos), rows, out)
-    elif _uses_wrapped(modes):
+    else:
         Z, R, inv, tt, cc = _wrapped_args(theta, h, modes)
         _loo_wrapped(Z, R, int(npos), rows, inv, tt, cc, _wide(h, modes), out)
-    else:
-        _loo_general(np.ascontiguousarray(theta.T), int(npos), rows, h, modes, _fourier_coefs(h, modes), out)
     return out, modes
 
 
@@ -555,13 +508,10 @@ def predict_sums(query, theta, npos, h):
     modes = plan_axes(h, _span(theta, query))
     if np.all((modes == PLAIN) | (modes == CONST)):
         _predict_plain(_scaled(query, h, modes), _scaled(theta, h, modes), int(npos), out)
-    elif _uses_wrapped(modes):
+    else:
         Zq, Rq, inv, tt, cc = _wrapped_args(query, h, modes)
         Z, R, *_ = _wrapped_args(theta, h, modes)
         _predict_wrapped(Zq, Rq, Z, R, int(npos), inv, tt, cc, _wide(h, modes), out)
-    else:
-        _predict_general(np.ascontiguousarray(query.T), np.ascontiguousarray(theta.T), int(npos), h,
-                         modes, _fourier_coefs(h, modes), out)
     return out
 
 
