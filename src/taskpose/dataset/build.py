@@ -386,7 +386,8 @@ def build_dataset(out, *, images_per_setting: int = 50, seed: int = 0, workers: 
     jobs = []  # the long jobs first (task models, then model fusion), so no worker idles at the end
     clouds_dir = out / "models_reconstructed"
     for k, name in enumerate(cfg.parts):
-        if not (clouds_dir / f"obj_{_part_specs(cfg.parts)[k].obj_id:06d}.ply").is_file():
+        oid = _part_specs(cfg.parts)[k].obj_id
+        if not ((clouds_dir / f"obj_{oid:06d}.ply").is_file() and (state / f"symmetries_{oid:06d}.json").is_file()):
             jobs.append({"kind": "model", "part_index": k, "seed_index": _MODEL_INDEX_BASE + k, "config": cfg_dict})
     tasks = [t for p, t in _tasks_by_part().items() if p in cfg.parts]
     source_dir = Path(task_models) if task_models is not None else default_task_models_dir()
