@@ -31,8 +31,8 @@ class NnsrEstimator(CorrespondenceEstimator):
     seed : int or None (unused; the method is deterministic)
     voxel, keypoint_voxel, support_radius, max_correspondences, describe_fn, match_fn : the feature stage
 
-    The score is the number of selected correspondences within one keypoint
-    spacing of the fitted pose.
+    The score is the number of selected correspondences within the default
+    distance threshold (2 x the keypoint voxel) of the fitted pose.
     """
 
     name = "nnsr"

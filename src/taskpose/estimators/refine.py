@@ -42,8 +42,8 @@ def icp_refine(T_sensor_model, model: PointCloud, scene: PointCloud, *, voxel: f
 
     Besl & McKay 1992 (point-to-point) / Chen & Medioni 1992 (point-to-plane,
     the default). The scene is cropped to the model's bounding sphere at the
-    initial pose (plus the largest search distance), both clouds are
-    voxel-downsampled at ``voxel``, and ICP runs once per entry of
+    initial pose (plus the largest search distance), the scene is
+    voxel-downsampled at ``voxel`` and the model at ``2 voxel``, and ICP runs once per entry of
     ``schedule`` with the correspondence distance ``entry x voxel``.
 
     Parameters
@@ -70,9 +70,10 @@ def icp_refine(T_sensor_model, model: PointCloud, scene: PointCloud, *, voxel: f
     target = _o3d_cloud(scene.points[idx]).voxel_down_sample(voxel)
     target.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * voxel, max_nn=30))
     target.orient_normals_towards_camera_location(np.zeros(3))
-    source = _o3d_cloud(model.points, model.normals).voxel_down_sample(voxel)
+    # the model is thinned twice as much as the scene: point-to-plane needs the target's density only
+    source = _o3d_cloud(model.points, model.normals).voxel_down_sample(2 * voxel)
     if not source.has_normals():
-        source.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * voxel, max_nn=30))
+        source.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=4 * voxel, max_nn=30))
     estimation = (reg.TransformationEstimationPointToPlane() if method == "point_to_plane"
                   else reg.TransformationEstimationPointToPoint())
     fitness, rmse = 0.0, np.inf

@@ -117,8 +117,8 @@ class SpectralEstimator(CorrespondenceEstimator):
     seed : int or None (unused; deterministic)
     voxel, keypoint_voxel, support_radius, max_correspondences, describe_fn, match_fn : the feature stage
 
-    The score is the number of accepted correspondences within one keypoint
-    spacing of the pose.
+    The score is the number of accepted correspondences within the default
+    distance threshold (2 x the keypoint voxel) of the pose.
     """
 
     name = "st"
