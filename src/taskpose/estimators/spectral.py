@@ -1,6 +1,7 @@
 """ST: the spectral technique of Leordeanu & Hebert 2005, with the paper's rigidity affinity (eq. rigid)."""
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from .base import EstimationError
@@ -27,18 +28,29 @@ def rigidity_affinity(src, dst, descriptor_similarity=None, min_affinity: float 
     -------
     M : (N, N) float32, symmetric, non-negative
     """
-    from scipy.spatial.distance import cdist
+    src = np.ascontiguousarray(src, dtype=np.float64)
+    dst = np.ascontiguousarray(dst, dtype=np.float64)
+    n = len(src)
+    diag = np.ones(n) if descriptor_similarity is None else np.asarray(descriptor_similarity, dtype=np.float64)
+    return _affinity(src, dst, float(min_affinity), np.ascontiguousarray(diag))
 
-    src = np.asarray(src, dtype=np.float64)
-    dst = np.asarray(dst, dtype=np.float64)
-    dm = cdist(src, src)
-    ds = cdist(dst, dst)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        M = np.minimum(dm / ds, ds / dm)
-    M = np.nan_to_num(M, nan=0.0, posinf=0.0)
-    M[M < min_affinity] = 0.0
-    np.fill_diagonal(M, 1.0 if descriptor_similarity is None else np.asarray(descriptor_similarity))
-    return M.astype(np.float32)
+
+@numba.njit(cache=True)
+def _affinity(src, dst, min_affinity, diag):
+    n = src.shape[0]
+    M = np.zeros((n, n), dtype=np.float32)
+    for i in range(n):
+        M[i, i] = diag[i]
+        for j in range(i + 1, n):
+            dm = np.sqrt((src[i, 0] - src[j, 0]) ** 2 + (src[i, 1] - src[j, 1]) ** 2 + (src[i, 2] - src[j, 2]) ** 2)
+            ds = np.sqrt((dst[i, 0] - dst[j, 0]) ** 2 + (dst[i, 1] - dst[j, 1]) ** 2 + (dst[i, 2] - dst[j, 2]) ** 2)
+            if dm <= 0.0 or ds <= 0.0:
+                continue
+            a = dm / ds if dm < ds else ds / dm
+            if a >= min_affinity:
+                M[i, j] = a
+                M[j, i] = a
+    return M
 
 
 def principal_eigenvector(M, *, tol: float = 1e-7, max_iter: int = 500) -> np.ndarray:
