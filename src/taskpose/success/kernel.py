@@ -15,7 +15,9 @@ bandwidth ``h`` by :func:`plan_axes`:
     exp(-4π(π - span)/(2h²)) < 1e-12 of the main term.
 ``WRAP``
     Δ wrapped into [-π, π), then the copies j = ±1, ±2, ... added until one
-    weighs less than 1e-12 of the main term (the rest are smaller still).
+    weighs less than 1e-12 of the main term (scalar kernels; the rest are
+    smaller still), or j = ±1, ±2 always (vectorised kernels: at h <= H_FOURIER
+    the first copy left out, ±3, weighs < 1.4e-13 of the main term).
 ``FOURIER``
     for h > ``H_FOURIER``, where many copies overlap: the theta-series form of
     the same sum, Σ_j exp(-(Δ+2πj)²/(2h²)) ∝ 1 + 2 Σ_k exp(-k²h²/2) cos(kΔ),
@@ -39,7 +41,10 @@ Large sample sets use the kernel's locality (:func:`loo_sums_local`): samples
 are binned on a grid over the two most local scaled axes and sorted along a
 third, so each query visits only the samples within a scaled (Mahalanobis)
 distance ``radius`` of it; pairs beyond the radius are dropped. The effect on
-p is at most W_drop / (W_in + W_drop) per query, reported by the caller.
+p is at most W_drop / (W_in + W_drop) per query, with W_drop <= (pairs dropped)
+· exp(-radius²/2); the model measures it on a subset against the exact sums
+(``SuccessModel.cutoff_effect_``). At the default radius 6, exp(-18) = 1.5e-8
+per dropped pair; measured |Δp| was below 1e-8 at N = 100,000.
 """
 from __future__ import annotations
 
@@ -578,7 +583,7 @@ def _window(Zc, s, e, lo, hi):
 
 @nb.njit(parallel=True, **_NB)
 def _local_sums(Zq, Xq, selfidx, Z, X, y, perm, starts, axes, na, nb_, lo, width, reach, r2,
-                plain, h, modes, coef, want_grad, out):
+                plain, h, modes, coef, out):
     """Kernel sums over neighbours within scaled distance sqrt(r2) of each query.
 
     out (M, 16): [pos Σw, pos Σw·g_k (6), neg Σw, neg Σw·g_k (6), Σw², pairs kept].
@@ -697,7 +702,7 @@ def _local(query, theta, npos, h, radius, selfidx, span):
     out = np.empty((query.shape[0], 16))
     _local_sums(zq, np.ascontiguousarray(query.T), selfidx, grid.Z, grid.X, grid.y, grid.perm, grid.starts,
                 grid.axes, grid.na, grid.nb, grid.lo, grid.width, grid.reach, float(radius) ** 2, grid.plain, h, modes,
-                _fourier_coefs(h, modes), True, out)
+                _fourier_coefs(h, modes), out)
     return out
 
 
