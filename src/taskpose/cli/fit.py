@@ -18,7 +18,8 @@ def register(subparsers) -> None:
     p.add_argument("-o", "--out", required=True, help="model file to write (.npz)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--task", help="task name or file: its sampling limits bound the model")
-    g.add_argument("--limits", help='sampling limits "lo,hi;lo,hi;..." for tx,ty,tz (m), rx,ry,rz (rad)')
+    g.add_argument("--limits", help='sampling limits "lo,hi;lo,hi;..." for tx,ty,tz (m), rx,ry,rz (rad); '
+                                     'write --limits="-0.01,0.01;..." (with =) since they start with a minus')
     p.add_argument("--bandwidth", help="fixed bandwidth(s), one value or six comma-separated (m, rad); "
                                        "skips the search")
     p.add_argument("--neighbors", choices=("auto", "exact", "local"), default="auto",
