@@ -79,20 +79,6 @@ def _min_jerk(n):
     return 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
 
 
-def _slerp(q0, q1, s):
-    q0 = q0 / np.linalg.norm(q0)
-    q1 = q1 / np.linalg.norm(q1)
-    dot = float(q0 @ q1)
-    if dot < 0:
-        q1, dot = -q1, -dot
-    if dot > 0.9995:
-        out = q0[None] + s[:, None] * (q1 - q0)[None]
-    else:
-        th = math.acos(dot)
-        out = (np.sin((1 - s) * th)[:, None] * q0 + np.sin(s * th)[:, None] * q1) / math.sin(th)
-    return out / np.linalg.norm(out, axis=1, keepdims=True)
-
-
 class CellOptions:
     """Tunable settings of a cell (the task file holds τ, f_max; these are the cell's own).
 

@@ -19,7 +19,7 @@ geoms in group 3 (not rendered).
 from __future__ import annotations
 
 import io
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -210,12 +210,12 @@ def build_xml(part: str, layout: CellLayout | None = None) -> tuple[str, dict]:
     mass = part_mass(part)
     mesh = part_mesh(part)
     com = mesh.center_mass
-    inertia = mesh.moment_inertia * (mass / mesh.volume) / (1.0 if mesh.volume == 0 else 1.0)
-    inertia = mesh.moment_inertia / mesh.volume * mass
+    inertia = mesh.moment_inertia / mesh.volume * mass  # uniform density
+    full = inertia[[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
     part_xml = [
         '<body name="part" pos="0 0 0.5">',
         '<freejoint name="part_free"/>',
-        f'<inertial pos="{_fmt(com)}" mass="{mass:.6g}" fullinertia="{_fmt(inertia[[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]])}"/>',
+        f'<inertial pos="{_fmt(com)}" mass="{mass:.6g}" fullinertia="{_fmt(full)}"/>',
         f'<geom name="part_visual" type="mesh" mesh="part_visual" {vis} rgba="{_fmt(color)}"/>',
         f'<geom name="marker" type="box" size="{half_tex:.6g} {half_tex:.6g} 0.0001" pos="0 0 {s.top + 0.0001:.6g}" '
         f'material="marker" {vis}/>',
@@ -230,7 +230,8 @@ def build_xml(part: str, layout: CellLayout | None = None) -> tuple[str, dict]:
     fix_rgba = (0.55, 0.57, 0.6, 1.0)
     stand_xml = [f'<body name="stand" pos="{_fmt(layout.stand)}">',
                  *_pieces_xml("stand", start_stand(part), assets, fix_attr),
-                 *_pieces_xml("stand_vis", start_stand(part), [], vis, rgba=(0.3, 0.3, 0.32, 1), reuse="stand", visual=True),
+                 *_pieces_xml("stand_vis", start_stand(part), [], vis, rgba=(0.3, 0.3, 0.32, 1), reuse="stand",
+                              visual=True),
                  '</body>']
     if isinstance(s, FlangedPart):
         target_pieces = motor_block(part)
