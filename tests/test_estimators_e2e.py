@@ -56,10 +56,12 @@ def test_success_rate_and_empty_scenes(name, part, fitted):
     """Regression floor of the success rate over 6 scenes; scores drop without the object.
 
     Measured with this feature stage (SHOT, support radius 0.125 x the bounding-box
-    diagonal): ppf and fpfh find 5-6 of 6 poses; gc, hg, ransac and st 2-3; si and nnsr 0-1.
+    diagonal, cropped single-part scenes): ransac, hg, gc, ppf and fpfh found 5 of 6
+    poses, st 3, si and nnsr 0. The median score without the object was lower for all
+    but si and nnsr.
     """
     mesh, model, diam = part
-    floor = {"ppf": 4, "fpfh": 4, "gc": 1, "hg": 1, "ransac": 1, "st": 1, "si": 0, "nnsr": 0}[name]
+    floor = {"ppf": 4, "fpfh": 4, "gc": 4, "hg": 4, "ransac": 4, "st": 2, "si": 0, "nnsr": 0}[name]
     hits, with_obj, without = 0, [], []
     other = model_cloud("faceplate", spacing=0.002)[1]
     for trial in range(6):
@@ -73,5 +75,5 @@ def test_success_rate_and_empty_scenes(name, part, fitted):
         r0 = fitted[name].estimate(decoy)
         without.append(r0.score if r0.ok else 0.0)
     assert hits >= floor
-    if floor >= 4:
+    if floor >= 2:
         assert np.median(without) < np.median(with_obj)
