@@ -47,6 +47,8 @@ def _fmt(x, digits=3):
         return "–"
     if isinstance(x, float):
         return f"{x:.{digits}g}"
+    if isinstance(x, (list, tuple)):
+        return ", ".join(_fmt(v, digits) for v in x)
     return escape(str(x))
 
 
@@ -215,7 +217,7 @@ instances.</p>
 <h2>Tasks</h2>
 {''.join(tasks_html)}
 <h2>Parameters</h2>
-{_kv_table(doc.get('parameters', {}))}
+{_kv_table({**doc.get('parameters', {}), **{f"benchmark {k}": v for k, v in doc.get('benchmark', {}).items()}})}
 <h2>Versions</h2>
 {_kv_table(doc.get('versions', {}))}
 {notes_html}
