@@ -68,7 +68,7 @@ def _paper_table(doc):
         f = task_f.get(t, {})
         html.append(f"<h3>{escape(t)}: {escape(str(f.get('part', '')))} "
                     f"({escape(str(f.get('gripper', '')))})</h3>")
-        head = "".join(f"<th>{escape(c)}</th>" for c in tables.COLUMNS)
+        head = "".join(f"<th>{c}</th>" for c in ("single", "multi", "occ", "all", "all", "all", "best-25%"))
         html.append("<table class='paper'><tr><th class='l' rowspan='2'>Method</th>"
                     "<th colspan='4'>Average success probability</th><th>%{p&ge;0.9}</th>"
                     "<th colspan='2'>ADC (m)</th></tr>"
