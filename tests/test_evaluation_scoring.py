@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from _evaluation_fakes import LIMITS, AnalyticP, FakeDataset, FakeTarget, G1, bop_row, make_task, models
+from _evaluation_fakes import LIMITS, AnalyticP, FakeDataset, FakeGt, FakeTarget, G1, bop_row, make_task, models
 from taskpose.evaluation import metrics
 from taskpose.evaluation.matching import match_estimates
 from taskpose.evaluation.results import Estimate, Results, read_bop_csv
@@ -88,7 +88,8 @@ def test_task_symmetry_gives_best_p():
     ds._tasks["task1"] = make_task("task1", 1, G1, symmetries=[flip])
     T_gt = ds.gt(1, 0)[0].T_sensor_model
     T_est = T_gt @ G1 @ flip @ np.linalg.inv(G1)  # the other, equivalent grasp
-    rows, _ = score_results(EvaluationContext(ds, models=models()), Results("x", "m", [Estimate(1, 0, 1, 1, T_est)], []))
+    res = Results("x", "m", [Estimate(1, 0, 1, 1, T_est)], [])
+    rows, _ = score_results(EvaluationContext(ds, models=models()), res)
     assert rows[0]["p"] == pytest.approx(AnalyticP(LIMITS).predict_proba(np.zeros(6))[0])
 
 
@@ -113,7 +114,7 @@ def test_bad_rows_and_failing_models_are_reported_not_fatal():
 
 def test_matching_prefers_lower_error_among_equal_scores():
     T_a, T_b = np.eye(4), phi([0.1, 0, 0, 0, 0, 0])
-    gts = [type("G", (), {"obj_id": 1, "T_sensor_model": T_a})(), type("G", (), {"obj_id": 1, "T_sensor_model": T_b})()]
+    gts = [FakeGt(1, T_a), FakeGt(1, T_b)]
     target = FakeTarget(1, 0, 1, inst_count=2)
     ests = [Estimate(1, 0, 1, 0.5, T_b @ phi([0.001, 0, 0, 0, 0, 0]), row=1), Estimate(1, 0, 1, 0.9, T_a, row=2)]
     err = lambda e, g, o: float(np.linalg.norm(e[:3, 3] - g[:3, 3]))  # noqa: E731
@@ -174,8 +175,8 @@ def test_plain_bop_dataset_without_tasks_gets_bop_errors_per_object():
     ds._tasks = {}
     ds._targets = [FakeTarget(t.scene_id, t.im_id, t.obj_id, 1, None, None) for t in ds._targets]
     T = ds.gt(1, 0)[0].T_sensor_model
-    rows, _ = score_results(EvaluationContext(ds), Results("x", "m", [Estimate(1, 0, 1, 1, T @ phi([0.002, 0, 0, 0, 0, 0]))],
-                                                             []))
+    res = Results("x", "m", [Estimate(1, 0, 1, 1, T @ phi([0.002, 0, 0, 0, 0, 0]))], [])
+    rows, _ = score_results(EvaluationContext(ds), res)
     assert rows[0]["status"] == "no_task" and rows[0]["adc_m"] == pytest.approx(0.002)
     assert rows[0]["te_m"] == pytest.approx(0.002) and np.isnan(rows[0]["p"])
     summ = [a for a in summarize(rows, n_boot=10) if a["setting"] == "all"]

@@ -36,6 +36,7 @@ DEFECT_KINDS = ("columns", "id", "number", "nan", "rotation", "t_units", "parse"
 
 ROTATION_ATOL = 1e-3  # results are often written with 6 significant digits
 MIN_T_NORM_MM = 20.0  # no depth sensor sees an object within 2 cm: such a t is metres written as mm
+MAX_T_NORM_M = 20.0  # nor beyond 20 m: such a t in a metre format is millimetres
 
 
 @dataclass(frozen=True)
@@ -265,10 +266,10 @@ def read_matrix_folder(path, method=None, obj_id=None) -> Results:
                 defects.append(RowDefect(index, "rotation", f"{rel}: matrix {k + 1}: {why or 'last row not 0 0 0 1'}",
                                          rel))
                 continue
-            if np.linalg.norm(T[:3, 3]) > 20.0:
-                defects.append(RowDefect(index, "t_units", f"{rel}: matrix {k + 1}: |t| = "
-                                         f"{np.linalg.norm(T[:3, 3]):.4g} m; likely millimetres, this format is metres",
-                                         rel))
+            norm = float(np.linalg.norm(T[:3, 3]))
+            if norm > MAX_T_NORM_M:
+                defects.append(RowDefect(index, "t_units", f"{rel}: matrix {k + 1}: |t| = {norm:.4g} m; "
+                                         "likely millimetres, this format is metres", rel))
                 continue
             Tc = np.eye(4)
             Tc[:3, :3], Tc[:3, 3] = R, T[:3, 3]
