@@ -103,3 +103,11 @@ def test_matrix_folder(tmp_path):
     # without obj_id, files whose name gives no object are defects, not crashes
     res2 = read_matrix_folder(tmp_path / "ppf")
     assert sum(d.kind == "id" for d in res2.defects) == 1
+
+
+def test_matrix_folder_in_the_authors_layout(tmp_path):
+    T = random_pose(np.random.default_rng(4))
+    (tmp_path / "gc" / "Motor-Cap-2").mkdir(parents=True)
+    np.savetxt(tmp_path / "gc" / "Motor-Cap-2" / "0007_pose.txt", T)
+    res = read_matrix_folder(tmp_path / "gc")
+    assert [(e.scene_id, e.im_id, e.obj_id) for e in res.estimates] == [(3, 7, 3)] and not res.defects

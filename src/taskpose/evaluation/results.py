@@ -14,7 +14,9 @@ estimate is a (4, 4) ``T_sensor_model`` in metres.
 Matrix folders (the paper authors' format): one text file per image holding
 one or more 4x4 matrices (4 rows of 4 numbers each, METRES), best first;
 the file's relative path gives ``scene_id`` and ``im_id`` (and ``obj_id``) as
-its digit groups, e.g. ``000001/000005.txt``, ``1_5.txt`` or ``1_5_2.txt``.
+its digit groups, e.g. ``000001/000005.txt``, ``1_5.txt`` or ``1_5_2.txt``;
+or, as in the authors' released layout (one scene per part, scene id = object
+id), a part's folder and the image number: ``motor_cap_1/0005_pose.txt``.
 """
 from __future__ import annotations
 
@@ -215,6 +217,24 @@ def _parse_bop_row(cells, n_columns, lineno, text, min_t_norm_mm):
     return Estimate(ids[0], ids[1], ids[2], score, T, time_s, lineno), None
 
 
+def _canonical(name: str) -> str:
+    return _re.sub(r"[^a-z0-9]", "", name.lower())
+
+
+def _ids_of(rel: str) -> list[int]:
+    """[scene_id, im_id(, obj_id)] from a matrix file's relative path (see the module docstring)."""
+    parts = rel.split("/")
+    if len(parts) >= 2:
+        from ..parts import OBJ_IDS
+
+        known = {_canonical(k): v for k, v in OBJ_IDS.items()}
+        oid = known.get(_canonical(parts[-2]))
+        first = _re.findall(r"\d+", parts[-1])
+        if oid is not None and first:
+            return [oid, int(first[0]), oid]
+    return [int(d) for d in _re.findall(r"\d+", rel)]
+
+
 def read_matrix_folder(path, method=None, obj_id=None) -> Results:
     """Read 4x4 text matrices (metres), one file per image (the paper authors' format).
 
@@ -239,7 +259,7 @@ def read_matrix_folder(path, method=None, obj_id=None) -> Results:
         raise InputError("no .txt matrix files in the folder", path=root)
     for index, file in enumerate(files, 1):
         rel = file.relative_to(root).with_suffix("").as_posix()
-        digits = [int(d) for d in _re.findall(r"\d+", rel)]
+        digits = _ids_of(rel)
         if len(digits) not in (2, 3) or (len(digits) == 2 and obj_id is None):
             defects.append(RowDefect(index, "id", f"{rel}: the path must give scene_id and im_id "
                                      f"(and obj_id unless one is given for all files)", rel))
