@@ -46,7 +46,7 @@ def _normals(points, radius, viewpoint=None):
 
 
 class PpfEstimator(Estimator):
-    """Drost et al. 2010 ("Model globally, match locally") via ``cv2.ppf_match_3d``, refined by its ICP.
+    """Drost et al. 2010 ("Model globally, match locally") via ``cv2.ppf_match_3d``, refined by ICP.
 
     The model (oriented points) is thinned to at most ``max_model_points``
     before training: OpenCV's training time grows much faster than the square
@@ -106,7 +106,6 @@ class PpfEstimator(Estimator):
         self.cache_key_ = key
 
     def _estimate(self, scene: PointCloud, rng):
-        import cv2
         import open3d as o3d
 
         v = self.scene_voxel if self.scene_voxel is not None else self.diameter_ / 50
