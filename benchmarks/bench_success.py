@@ -51,13 +51,25 @@ def numpy_predict(query, theta, y, h, copies=1, chunk=256):
     return out
 
 
+CPU = {}
+
+
 def timed(fn, repeat=1):
+    """Best wall time of ``repeat`` runs; the CPU time of that run goes to CPU['last']."""
     best = np.inf
     for _ in range(repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         result = fn()
-        best = min(best, time.perf_counter() - t)
+        wall = time.perf_counter() - t
+        if wall < best:
+            best, CPU["last"] = wall, time.process_time() - c
     return best, result
+
+
+def cpu_note(wall):
+    """CPU seconds of the last timed run, and the wall time two idle cores would need."""
+    c = CPU["last"]
+    return f"(cpu {c:.3f} s: {c / 2:.3f} s on 2 idle cores)"
 
 
 def load():
@@ -82,13 +94,15 @@ def bench_loo(n, full_circle, numpy_rows):
     kernel.loo_sums(theta[:50], 25, h)          # compile / load the cache
     reps = 3 if n <= 5000 else 1
     t_ours, (sums, modes) = timed(lambda: kernel.loo_sums(theta, npos, h), reps)
+    note = cpu_note(t_ours)
+    idle_rate = n * (n - 1) / (CPU["last"] / 2) / 1e9
     rows = np.linspace(0, n - 1, min(numpy_rows, n)).astype(int)
     t_np = timed(lambda: numpy_loo(theta, y, h, rows))[0] * n / len(rows)
     pairs = n * (n - 1)
     names = {kernel.PLAIN: "plain", kernel.WRAP: "wrap", kernel.FOURIER: "fourier", kernel.CONST: "const"}
     form = "/".join(names[m] for m in modes[3:])
     print(f"LOO objective N={n:>6} {'full-circle' if full_circle else 'Table 1   '} rotations [{form}]: "
-          f"{t_ours:.4f} s/eval, {pairs / t_ours / 1e9:.3f} G pairs/s | NumPy (±1 copy"
+          f"{t_ours:.4f} s/eval, {pairs / t_ours / 1e9:.3f} G pairs/s {note} = {idle_rate:.2f} G pairs/s idle | NumPy (±1 copy"
           f"{', extrapolated from %d rows' % len(rows) if len(rows) < n else ''}) {t_np:.3f} s "
           f"-> {t_np / t_ours:.0f}x")
 
@@ -99,7 +113,7 @@ def bench_fit_3300():
     SuccessModel(bandwidth=(lim[:, 1] - lim[:, 0]) * 0.1, limits=lim).fit(s.theta[:100], s.y[:100])   # warm
     t, model = timed(lambda: SuccessModel(limits=lim, neighbors="exact").fit(s.theta, s.y))
     info = model.fit_info_
-    print(f"full bandwidth fit N=3300: {t:.2f} s ({info['n_iter']} iterations, {info['n_eval']} evaluations, "
+    print(f"full bandwidth fit N=3300: {t:.2f} s {cpu_note(t)} ({info['n_iter']} iterations, {info['n_eval']} evaluations, "
           f"LOO log-lik {info['objective']:.2f}) [goal < 2 s]")
     return t, model
 
@@ -143,8 +157,9 @@ def bench_predict(model):
     model.predict_proba(q[:10])
     t, _ = timed(lambda: model.predict_proba(q), 3)
     theta, y = model.theta_, model.y_.astype(float)
+    note = cpu_note(t)
     t_np = timed(lambda: numpy_predict(q[:2000], theta, y, model.bandwidth_))[0] * 50
-    print(f"predict_proba 100,000 poses vs N=3300: {t:.3f} s [goal < 0.5 s] | NumPy (extrapolated from 2000) "
+    print(f"predict_proba 100,000 poses vs N=3300: {t:.3f} s {note} [goal < 0.5 s] | NumPy (extrapolated from 2000) "
           f"{t_np:.2f} s -> {t_np / t:.0f}x")
 
 

@@ -318,39 +318,40 @@ def _pair_general(X, j, x, h, modes, coef, g):
 def _wrap_axis(d, inv, tt, c, wide):
     """One rotation axis summed over its copies j = 0, ±1, ..., ±J, branch-free inside.
 
-    d is wrapped into [-π, π]; u = d/h, T = 2π/h; the copy j weighs
-    w_j = exp(-(2ujT + j²T²)/2) relative to the main term, so with
-    r1 = exp(-uT - T²/2), r2 = exp(uT - T²/2) (both in [e^(-T²), 1]) the next ones
-    follow by w_(j+1) = w_j · r · c^j, c = e^(-T²): two exponentials per axis.
+    d is wrapped into [-π, π]; v = |d|/h, T = 2π/h; the k-th copy towards the
+    seam weighs exp(vkT - k²T²/2) of the main term, the k-th away from it
+    exp(-vkT - k²T²/2). With rn = exp(vT - T²/2) and rf = c / rn, c = e^(-T²),
+    the next ones follow by w_(k+1) = w_k · r · c^k: one exponential per axis.
     J = 2 covers h <= H_FOURIER (the first dropped copy, ±3, weighs < 1.4e-13 of
     the main term); ``wide`` takes J = 13, which covers h < H_CONST the same way.
-    Returns (u², S, g): the main-term exponent, the copy factor, ∂log/∂log h.
+    Returns (u², S, G): the main-term exponent, the copy factor, and G = S ·
+    ∂log(kernel)/∂log h (left unnormalised: the caller multiplies, no division).
     """
     d = d - _TWO_PI * np.rint(d * (1.0 / _TWO_PI))
     u = d * inv
-    ut = u * tt
+    v = abs(u)                          # in [0, T/2]: copies on the seam's side weigh more
     half = 0.5 * tt * tt
-    r1 = _exp_neg(-ut - half)
-    r2 = _exp_neg(ut - half)
+    rn = _exp_neg(v * tt - half)        # nearest copy, in [e^(-T²/2), 1]
+    rf = c / rn if rn > 0.0 else 0.0    # the one across: rn · rf = e^(-T²)
     a = u * u
-    s = 1.0 + r1 + r2
-    g = a + r1 * (u + tt) ** 2 + r2 * (u - tt) ** 2
+    s = 1.0 + rn + rf
+    g = a + rn * (v - tt) ** 2 + rf * (v + tt) ** 2
     if wide:
-        wp = r1
-        wn = r2
+        wn = rn
+        wf = rf
         cj = 1.0
         for j in range(2, 14):
             cj *= c
-            wp *= r1 * cj
-            wn *= r2 * cj
-            s += wp + wn
-            g += wp * (u + j * tt) ** 2 + wn * (u - j * tt) ** 2
+            wn *= rn * cj
+            wf *= rf * cj
+            s += wn + wf
+            g += wn * (v - j * tt) ** 2 + wf * (v + j * tt) ** 2
     else:
-        r3 = c * r1 * r1
-        r4 = c * r2 * r2
+        r3 = c * rn * rn
+        r4 = c * rf * rf
         s += r3 + r4
-        g += r3 * (u + 2 * tt) ** 2 + r4 * (u - 2 * tt) ** 2
-    return a, s, g / s
+        g += r3 * (v - 2 * tt) ** 2 + r4 * (v + 2 * tt) ** 2
+    return a, s, g
 
 
 @nb.njit(inline="always", **_NB)
@@ -372,14 +373,16 @@ def _acc7w(Z, R, lo, hi, z0, z1, z2, x3, x4, x5, inv, tt, cc, wide):
         a3, s3, e3 = _wrap_axis(R[0, j] - x3, inv[0], tt[0], cc[0], wide)
         a4, s4, e4 = _wrap_axis(R[1, j] - x4, inv[1], tt[1], cc[1], wide)
         a5, s5, e5 = _wrap_axis(R[2, j] - x5, inv[2], tt[2], cc[2], wide)
-        w = _exp_neg(-0.5 * (a0 + a1 + a2 + a3 + a4 + a5)) * (s3 * s4 * s5)
+        w0 = _exp_neg(-0.5 * (a0 + a1 + a2 + a3 + a4 + a5))
+        s45 = s4 * s5
+        w = w0 * s3 * s45
         s += w
         g0 += w * a0
         g1 += w * a1
         g2 += w * a2
-        g3 += w * e3
-        g4 += w * e4
-        g5 += w * e5
+        g3 += w0 * e3 * s45          # w · ∂log w/∂log h = w0 · Π S · G_k / S_k
+        g4 += w0 * s3 * e4 * s5
+        g5 += w0 * s3 * s4 * e5
     return s, g0, g1, g2, g3, g4, g5
 
 
