@@ -179,3 +179,23 @@ def test_worker_processes_give_the_same_rows_as_in_process(tiny):
     ra, rb = rows(a), rows(b)
     assert len(ra[0]) + len(ra[1]) == 2
     assert ra[0] == rb[0] and [r.rsplit(",", 1)[0] for r in ra[1]] == [r.rsplit(",", 1)[0] for r in rb[1]]
+
+
+def test_plugins_without_the_base_class_can_be_refined(tiny):
+    out = tiny / "plain.csv"
+    s = run_estimation(tiny, "plainoracle-test", out, workers=1, refine="icp", targets=load_dataset(tiny).targets()[:1])
+    assert s.estimated == 1, failures_path(out).read_text()
+
+
+class PlainOracle:
+    """Duck-typed plugin: fit/estimate only, returns a PoseEstimate-free 4x4."""
+
+    def fit(self, model, **info):
+        self.T = load_dataset(TINY).gt(1, 0)[0].T_sensor_model
+        return self
+
+    def estimate(self, scene):
+        return self.T
+
+
+register_estimator("plainoracle-test", PlainOracle)

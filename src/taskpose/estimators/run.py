@@ -181,7 +181,7 @@ def estimate_target(dataset, method: str, params: dict, scene_id: int, im_id: in
         from .refine import get_refiner
         t1 = time.perf_counter()
         try:
-            voxel = getattr(est, "stage_", {}).get("voxel") or est.diameter_ / 100.0
+            voxel = getattr(est, "stage_", {}).get("voxel") or float(dataset.model_info(obj_id)["diameter"]) / 100.0
             T, _, _ = get_refiner(refine)(T, dataset.model_cloud(obj_id), scene, voxel=voxel)
         except Exception as exc:  # noqa: BLE001
             return "failed", (f"refinement failed: {type(exc).__name__}: {exc}", elapsed)
