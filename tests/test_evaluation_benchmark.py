@@ -12,7 +12,7 @@ def test_benchmark_on_a_tiny_built_dataset(tmp_path):
                   log=lambda *a, **k: None)
     out = tmp_path / "bench"
     assert main(["benchmark", "--dataset", str(root), "--methods", "ppf,fpfh", "-o", str(out), "--workers", "1",
-                 "--crop-to-mask", "--n-boot", "100"]) == 0
+                 "--crop-to-mask", "--n-boot", "100", "--no-figures"]) == 0
     doc = json.loads((out / "summary.json").read_text())
     assert [f["method"] for f in doc["results"]] == ["ppf", "fpfh"]
     for f in doc["results"]:
@@ -23,4 +23,5 @@ def test_benchmark_on_a_tiny_built_dataset(tmp_path):
     rows = [a for a in doc["aggregates"] if a["setting"] == "all"]
     assert {a["task"] for a in rows} == {"task4"}
     assert all(0.0 <= a["avg_p"] <= 1.0 for a in rows)
-    assert (out / "report.html").stat().st_size > 10_000
+    html = (out / "report.html").read_text()
+    assert "<table class='paper'>" in html and "<td class='l'>fpfh</td>" in html
