@@ -120,6 +120,11 @@ def _results_table(doc, defects):
                                     for i, c in enumerate(cells)) + "</tr>")
     out.append("</table>")
     for f in files:
+        examples = f.get("matching", {}).get("examples", {})
+        if examples:
+            out.append(f"<p>Estimates of {escape(str(f.get('method')))} not scored, examples:</p><ul>"
+                       + "".join(f"<li>{escape(str(kind))}: {escape(str(text))}</li>"
+                                 for kind, texts in examples.items() for text in texts) + "</ul>")
         reasons = f.get("estimator_failures", {}).get("reasons", {})
         if reasons:
             out.append(f"<p>Estimator failures of {escape(str(f.get('method')))} (most common reasons):</p><ul>"
