@@ -199,3 +199,18 @@ class PlainOracle:
 
 
 register_estimator("plainoracle-test", PlainOracle)
+
+
+def test_feature_cache_is_shared_between_methods_and_gives_the_same_poses(tiny):
+    cache = tiny / "feature_cache"
+    plain, cached_a, cached_b = tiny / "p.csv", tiny / "a.csv", tiny / "b.csv"
+    run_estimation(tiny, "gc", plain, workers=1, crop_to_mask=True)
+    run_estimation(tiny, "gc", cached_a, workers=1, crop_to_mask=True, feature_cache=cache)
+    n_files = len(list(cache.glob("*.npz")))
+    run_estimation(tiny, "hg", cached_b, workers=1, crop_to_mask=True, feature_cache=cache)
+    assert n_files >= 1 and len(list(cache.glob("*.npz"))) == n_files  # hg reused gc's scene features
+
+    def poses(p):
+        return {e.key: np.round(e.T_sensor_model, 6).tolist() for e in read_bop_csv(p).estimates}
+
+    assert len(poses(plain)) == 2 and poses(plain) == poses(cached_a)

@@ -151,8 +151,30 @@ def _scene(dataset, scene_id: int, im_id: int, obj_id: int, crop_to_mask: bool):
     return dataset.scene_cloud(scene_id, im_id, mask=mask)
 
 
+def _cached_features(est, scene, cache_dir, scene_id, im_id, obj_id, crop_to_mask):
+    """Scene features from ``cache_dir`` (computed and saved when missing) and the time they took."""
+    import hashlib
+
+    from ..features import load_features, save_features
+
+    stage = {k: round(float(v), 9) for k, v in sorted(est.stage_.items())}
+    crop = f"crop{obj_id}" if crop_to_mask else "full"
+    key = hashlib.sha256(json.dumps([stage, crop], sort_keys=True).encode()).hexdigest()[:16]
+    path = Path(cache_dir) / f"{int(scene_id):06d}_{int(im_id):06d}_{key}.npz"
+    if path.is_file():
+        try:
+            return load_features(path), 0.0
+        except InputError:
+            pass  # a damaged cache entry is recomputed
+    t0 = time.perf_counter()
+    feats = est.describe_scene(scene)
+    elapsed = time.perf_counter() - t0
+    save_features(path, feats)
+    return feats, elapsed
+
+
 def estimate_target(dataset, method: str, params: dict, scene_id: int, im_id: int, obj_id: int, *,
-                    refine=None, crop_to_mask: bool = False) -> tuple[str, tuple]:
+                    refine=None, crop_to_mask: bool = False, feature_cache=None) -> tuple[str, tuple]:
     """Estimate one target; returns ``("ok", (score, T, time_s))`` or ``("failed", (reason, time_s))``."""
     t0 = time.perf_counter()
     est, err = _fitted(dataset, method, params, obj_id)
@@ -163,7 +185,13 @@ def estimate_target(dataset, method: str, params: dict, scene_id: int, im_id: in
         t0 = time.perf_counter()
         if len(scene) == 0:
             return "failed", ("scene has no valid depth", time.perf_counter() - t0)
-        result = est.estimate(scene)
+        if feature_cache is not None and hasattr(est, "describe_scene") and hasattr(est, "stage_"):
+            feats, t_feat = _cached_features(est, scene, feature_cache, scene_id, im_id, obj_id, crop_to_mask)
+            result = est.estimate_features(feats)
+            result = PoseEstimate(result.T_sensor_model, result.score, result.time_s + t_feat, result.extras,
+                                  result.failure)
+        else:
+            result = est.estimate(scene)
     except Exception as exc:  # noqa: BLE001
         return "failed", (f"{type(exc).__name__}: {exc}", time.perf_counter() - t0)
     if not isinstance(result, PoseEstimate):  # a plugin may return a bare (4, 4) matrix
@@ -192,7 +220,8 @@ def estimate_target(dataset, method: str, params: dict, scene_id: int, im_id: in
 def _work(job: dict):
     ds = _dataset(job["root"], job["split"])
     return estimate_target(ds, job["method"], job["params"], job["scene_id"], job["im_id"], job["obj_id"],
-                           refine=job["refine"], crop_to_mask=job["crop_to_mask"])
+                           refine=job["refine"], crop_to_mask=job["crop_to_mask"],
+                           feature_cache=job["feature_cache"])
 
 
 # ---------------------------------------------------------------- driver
@@ -211,7 +240,7 @@ def _targets(dataset, targets):
 
 
 def run_estimation(dataset, method: str, out_csv, targets=None, workers: int | None = None, refine=None,
-                   crop_to_mask: bool = False, params: dict | None = None) -> RunSummary:
+                   crop_to_mask: bool = False, params: dict | None = None, feature_cache=None) -> RunSummary:
     """Estimate every target with one method; write the BOP results CSV (resumable).
 
     Parameters
@@ -226,6 +255,10 @@ def run_estimation(dataset, method: str, out_csv, targets=None, workers: int | N
     crop_to_mask : restrict the scene to the visible ground-truth mask of the object
         (factors detection out; the paper uses the whole image)
     params : estimator constructor parameters
+    feature_cache : folder or None; the correspondence methods keep each image's scene
+        features there (keyed by image, crop and stage parameters), so the six methods
+        and reruns describe each image once. The ``time`` column then counts the feature
+        stage only for the run that computed it.
 
     One pose per target (the method's best), also when ``inst_count > 1``.
     Each worker fits the estimator once per object and keeps it.
@@ -256,7 +289,7 @@ def run_estimation(dataset, method: str, out_csv, targets=None, workers: int | N
     try:
         if workers is not None and int(workers) <= 1 or len(todo) <= 1:
             ex = make_executor(1)
-            fn = _InProcess(dataset, method, params, refine, crop_to_mask)
+            fn = _InProcess(dataset, method, params, refine, crop_to_mask, feature_cache)
             items = todo
         else:
             ex = make_executor(workers)
@@ -265,7 +298,8 @@ def run_estimation(dataset, method: str, out_csv, targets=None, workers: int | N
             split = getattr(dataset, "split", None)
             items = [{"root": str(root), "split": split, "method": method, "params": params,
                       "scene_id": t.scene_id, "im_id": t.im_id, "obj_id": t.obj_id, "refine": refine,
-                      "crop_to_mask": crop_to_mask} for t in todo]
+                      "crop_to_mask": crop_to_mask,
+                      "feature_cache": None if feature_cache is None else str(feature_cache)} for t in todo]
         with ex:
             for index, (status, payload) in ex.map(fn, items, chunksize=1, desc=f"estimate {method}",
                                                     total=len(items)):
@@ -287,10 +321,10 @@ def run_estimation(dataset, method: str, out_csv, targets=None, workers: int | N
 class _InProcess:
     """The work function of an in-process run: uses the caller's dataset object."""
 
-    def __init__(self, dataset, method, params, refine, crop_to_mask):
+    def __init__(self, dataset, method, params, refine, crop_to_mask, feature_cache=None):
         self.dataset, self.method, self.params = dataset, method, params
-        self.refine, self.crop_to_mask = refine, crop_to_mask
+        self.refine, self.crop_to_mask, self.feature_cache = refine, crop_to_mask, feature_cache
 
     def __call__(self, t):
         return estimate_target(self.dataset, self.method, self.params, t.scene_id, t.im_id, t.obj_id,
-                               refine=self.refine, crop_to_mask=self.crop_to_mask)
+                               refine=self.refine, crop_to_mask=self.crop_to_mask, feature_cache=self.feature_cache)
