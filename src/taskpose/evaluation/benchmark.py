@@ -117,6 +117,8 @@ def task_facts(ctx: EvaluationContext) -> dict:
         bw = getattr(ctx._models.get(name), "bandwidth_", None)
         if bw is not None:
             f["bandwidth"] = np.asarray(bw).tolist()
+        meta = getattr(ctx._models.get(name), "metadata_", None) or {}
+        f["model_provisional"] = bool(meta.get("provisional", False))
         out[name] = f
     return out
 
@@ -283,7 +285,7 @@ def evaluate(dataset, results, out, *, models=None, targets=None, n_boot=1000, s
 
 
 def benchmark(dataset, methods, out, *, workers=None, refine=None, crop_to_mask=False, report=True,
-              params=None, **evaluate_kw) -> dict:
+              params=None, scene_prep="table", **evaluate_kw) -> dict:
     """Estimate with each method, evaluate, and write the report (``out/report.html``).
 
     Parameters
@@ -291,7 +293,7 @@ def benchmark(dataset, methods, out, *, workers=None, refine=None, crop_to_mask=
     dataset : BopDataset or path
     methods : list of estimator names (``taskpose.estimators.available_estimators()``)
     out : output folder; results go to ``out/results/<method>.csv`` (resumable)
-    workers, refine, crop_to_mask : passed to ``run_estimation``
+    workers, refine, crop_to_mask, scene_prep : passed to ``run_estimation``
     params : dict method -> dict of estimator parameters, optional
     evaluate_kw : passed to ``evaluate``
     """
@@ -308,11 +310,12 @@ def benchmark(dataset, methods, out, *, workers=None, refine=None, crop_to_mask=
         kw = {}
         if params and method in params:
             kw["params"] = params[method]
-        run_estimation(dataset, method, csv_path, workers=workers, refine=refine, crop_to_mask=crop_to_mask, **kw)
+        run_estimation(dataset, method, csv_path, workers=workers, refine=refine, crop_to_mask=crop_to_mask,
+                       scene_prep=scene_prep, **kw)
         paths.append((method, csv_path))
     doc = evaluate(dataset, paths, out, **evaluate_kw)
     doc["benchmark"] = {"methods": list(methods), "workers": workers, "refine": refine,
-                        "crop_to_mask": crop_to_mask}
+                        "crop_to_mask": crop_to_mask, "scene_prep": scene_prep}
     with atomic_write(out / "summary.json") as fh:
         json.dump(jsonable(doc), fh, indent=1)
     if report:

@@ -193,6 +193,11 @@ def render_report(folder, title=None) -> str:
     setting_rows = "".join(f"<tr><td class='l'>{escape(str(r['task']))}</td><td class='l'>{escape(str(r['setting']))}"
                            f"</td><td>{_fmt(r['instances'])}</td></tr>" for r in per_setting)
     notes = doc.get("log", []) + [f"task model {k}: {v}" for k, v in doc.get("model_errors", {}).items()]
+    provisional = [name for name, f in doc.get("tasks", {}).items() if f.get("model_provisional")]
+    banner = ("<p class='warn'><b>Provisional task models</b> (fitted on a synthetic success function, not on "
+              "sampled task executions): " + escape(", ".join(provisional))
+              + ". Their success probabilities illustrate the pipeline; they are not task results.</p>"
+              ) if provisional else ""
     notes_html = ("<h2>Notes</h2><ul>" + "".join(f"<li class='warn'>{escape(str(n))}</li>" for n in notes)
                   + "</ul>") if notes else ""
     body = f"""<!DOCTYPE html>
@@ -204,6 +209,7 @@ def render_report(folder, title=None) -> str:
 <h1>{escape(title)}</h1>
 <p>Pose estimates scored by the probability that the robot's task succeeds, P(X=1 | θ̂) (Hietanen et al.,
 "Object Pose Estimation in Robotics Revisited", Sec. 4), beside ADC. Created {escape(str(doc.get('created', '')))}.</p>
+{banner}
 <h2>Table: comparison of pose estimation methods</h2>
 <p>single: one object in the scene; multi: several objects (clutter); occ: several objects and occlusion;
 all: every test instance. A missing or failed estimate counts as p = 0; ADC averages go over the estimated
