@@ -18,6 +18,9 @@ def register(subparsers) -> None:
                    help="local worker processes for estimation (default: every core)")
     p.add_argument("--refine", default=None, help="pose refinement passed to the estimators (e.g. icp)")
     p.add_argument("--crop-to-mask", action="store_true", help="estimate on the ground-truth visible mask only")
+    p.add_argument("--scene-prep", default="table", choices=["table", "none"],
+                   help="scene preparation before estimation: 'table' removes the support plane, far range "
+                        "and thins to 1 mm (default); 'none' gives the methods the raw cloud")
     add_evaluation_args(p)
     p.set_defaults(func=run)
 
@@ -29,7 +32,7 @@ def run(args) -> int:
     if not methods:
         raise InputError("--methods: give at least one estimator name")
     doc = benchmark(args.dataset, methods, args.out, workers=args.workers, refine=args.refine,
-                    crop_to_mask=args.crop_to_mask, **evaluation_kwargs(args))
+                    crop_to_mask=args.crop_to_mask, scene_prep=args.scene_prep, **evaluation_kwargs(args))
     print_outcome(doc, args.out)
     print(f"wrote {args.out}/report.html", file=sys.stderr)
     return 0

@@ -12,7 +12,9 @@ import sys
 import time
 from pathlib import Path
 
-DEFAULT_METHODS = ("gc", "ppf", "fpfh")
+# HG: the paper's method that does best on the prepared scenes (GC finds the part's
+# surface in about half of the single-part images, HG in nearly all); PPF and FPFH the baselines.
+DEFAULT_METHODS = ("hg", "ppf", "fpfh")
 
 
 def register(subparsers) -> None:

@@ -33,6 +33,9 @@ def register(subparsers) -> None:
     p.add_argument("--refine", default=None, choices=["icp"], help="refine every pose by ICP")
     p.add_argument("--crop-to-mask", action="store_true",
                    help="estimate on the ground-truth visible mask only (factors detection out)")
+    p.add_argument("--scene-prep", default="table", choices=["table", "none"],
+                   help="scene preparation before estimation: 'table' removes the support plane, far range "
+                        "and thins to 1 mm (default); 'none' gives the methods the raw cloud")
     p.add_argument("--feature-cache", default=None, metavar="DIR",
                    help="keep scene features per image in DIR, shared by the correspondence methods and reruns")
     p.add_argument("--params", default=None, metavar="JSON", help='estimator parameters, e.g. \'{"gc_threshold": 8}\'')
@@ -44,7 +47,7 @@ def run(args) -> int:
 
     s = run_estimation(args.dataset, args.method, args.out, targets=args.targets, workers=args.workers,
                        refine=args.refine, crop_to_mask=args.crop_to_mask, params=_params(args.params),
-                       feature_cache=args.feature_cache)
+                       feature_cache=args.feature_cache, scene_prep=args.scene_prep)
     print(f"{args.method}: {s.estimated} poses, {s.failed} failed, {s.skipped} already done -> {s.out}"
           + (f" (failures: {s.failures})" if s.failed else ""), file=sys.stderr)
     return 0

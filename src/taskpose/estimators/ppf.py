@@ -67,16 +67,26 @@ class PpfEstimator(Estimator):
     max_model_points : int
     scene_voxel : float or None, metres; None = diameter / 50
     n_hypotheses : int ; icp : bool ; seed : int or None (the method is deterministic)
+    relative_support_distance : float, the score's distance relative to the diameter
 
-    The score is the fraction of model points with a scene point within
-    ``diameter / 50`` at the pose.
+    The score is the fraction of model points with a scene point (of the scene as
+    given, not the PPF-thinned one) within ``relative_support_distance x diameter``
+    at the pose.
+
+    Defaults tuned on whole, prepared images (``scene.prepare_scene``; 16 single and
+    multi images of the benchmark dataset): ``relative_scene_distance`` 0.04 -> 0.025
+    (a denser scene sampling), ``n_hypotheses`` 3 -> 10 and the score's distance
+    diameter / 50 -> diameter / 100 on the 1 mm scene: the parts look alike after a
+    half turn or upside down, and only a tight score tells the right hypothesis from
+    its flip (ADC within 10 % of the diameter: 0 -> 25 % of the images; ADI: 75 -> 88 %).
     """
 
     name = "ppf"
 
     def __init__(self, *, relative_sampling_step: float = 0.04, relative_distance_step: float = 0.05,
-                 relative_scene_distance: float = 0.04, scene_sample_step: int = 5, max_model_points: int = 300,
-                 scene_voxel: float | None = None, n_hypotheses: int = 3, icp: bool = True, seed: int | None = 0):
+                 relative_scene_distance: float = 0.025, scene_sample_step: int = 5, max_model_points: int = 300,
+                 scene_voxel: float | None = None, n_hypotheses: int = 10, icp: bool = True,
+                 relative_support_distance: float = 0.01, seed: int | None = 0):
         self.relative_sampling_step = relative_sampling_step
         self.relative_distance_step = relative_distance_step
         self.relative_scene_distance = relative_scene_distance
@@ -85,6 +95,7 @@ class PpfEstimator(Estimator):
         self.scene_voxel = scene_voxel
         self.n_hypotheses = n_hypotheses
         self.icp = icp
+        self.relative_support_distance = relative_support_distance
         self.seed = seed
 
     def _fit(self, model: PointCloud) -> None:
@@ -122,6 +133,7 @@ class PpfEstimator(Estimator):
         results = list(results[:int(self.n_hypotheses)])
         model = PointCloud(self.model_pc_[:, :3].astype(np.float64), self.model_pc_[:, 3:].astype(np.float64),
                            None, "model")
+        support = float(self.relative_support_distance) * self.diameter_
         best = None
         for r in results:
             T = np.asarray(r.pose, dtype=np.float64)
@@ -129,7 +141,7 @@ class PpfEstimator(Estimator):
                 continue
             if self.icp:
                 T, _, _ = icp_refine(T, model, scene, voxel=v)
-            s = support_fraction(T, model.points, pts, self.diameter_ / 50)
+            s = support_fraction(T, model.points, scene.points, support)
             if best is None or s > best[1]:
                 best = (T, s, int(r.numVotes))
         if best is None:

@@ -138,9 +138,15 @@ def _fitted(dataset, method: str, params: dict, obj_id: int):
     return _ESTIMATORS[key]
 
 
-def _scene(dataset, scene_id: int, im_id: int, obj_id: int, crop_to_mask: bool):
+def _scene(dataset, scene_id: int, im_id: int, obj_id: int, crop_to_mask: bool, scene_prep: str = "table"):
+    """The cloud the estimator sees (the image or its crop to the object's mask, prepared) and the
+    preparation time in seconds."""
+    from .scene import prepare_scene
+
+    full = dataset.scene_cloud(scene_id, im_id)
     if not crop_to_mask:
-        return dataset.scene_cloud(scene_id, im_id)
+        t0 = time.perf_counter()
+        return prepare_scene(full, scene_prep).cloud, time.perf_counter() - t0
     mask = None
     for k, g in enumerate(dataset.gt(scene_id, im_id)):
         if g.obj_id == obj_id:
@@ -148,10 +154,13 @@ def _scene(dataset, scene_id: int, im_id: int, obj_id: int, crop_to_mask: bool):
             mask = m if mask is None else (mask | m)
     if mask is None:
         raise InputError(f"crop_to_mask: no ground truth of object {obj_id} in image {im_id} of scene {scene_id}")
-    return dataset.scene_cloud(scene_id, im_id, mask=mask)
+    # the plane is fitted on the whole image: in the crop the largest plane may be a face of the part
+    crop = dataset.scene_cloud(scene_id, im_id, mask=mask)
+    t0 = time.perf_counter()
+    return prepare_scene(crop, scene_prep, plane_from=full).cloud, time.perf_counter() - t0
 
 
-def _cached_features(est, scene, cache_dir, scene_id, im_id, obj_id, crop_to_mask):
+def _cached_features(est, scene, cache_dir, scene_id, im_id, obj_id, crop_to_mask, scene_prep="table"):
     """Scene features from ``cache_dir`` (computed and saved when missing) and the time they took."""
     import hashlib
 
@@ -159,7 +168,8 @@ def _cached_features(est, scene, cache_dir, scene_id, im_id, obj_id, crop_to_mas
 
     stage = {k: round(float(v), 9) for k, v in sorted(est.stage_.items())}
     crop = f"crop{obj_id}" if crop_to_mask else "full"
-    key = hashlib.sha256(json.dumps([stage, crop], sort_keys=True).encode()).hexdigest()[:16]
+    parts = [stage, crop] if scene_prep == "none" else [stage, crop, scene_prep]  # old caches stay valid
+    key = hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()[:16]
     path = Path(cache_dir) / f"{int(scene_id):06d}_{int(im_id):06d}_{key}.npz"
     if path.is_file():
         try:
@@ -174,19 +184,24 @@ def _cached_features(est, scene, cache_dir, scene_id, im_id, obj_id, crop_to_mas
 
 
 def estimate_target(dataset, method: str, params: dict, scene_id: int, im_id: int, obj_id: int, *,
-                    refine=None, crop_to_mask: bool = False, feature_cache=None) -> tuple[str, tuple]:
-    """Estimate one target; returns ``("ok", (score, T, time_s))`` or ``("failed", (reason, time_s))``."""
+                    refine=None, crop_to_mask: bool = False, feature_cache=None,
+                    scene_prep: str = "table") -> tuple[str, tuple]:
+    """Estimate one target; returns ``("ok", (score, T, time_s))`` or ``("failed", (reason, time_s))``.
+
+    The time counts the scene preparation (``scene.prepare_scene``), not the loading of the image.
+    """
     t0 = time.perf_counter()
     est, err = _fitted(dataset, method, params, obj_id)
     if est is None:
         return "failed", (err, 0.0)
     try:
-        scene = _scene(dataset, scene_id, im_id, obj_id, crop_to_mask)
-        t0 = time.perf_counter()
+        scene, t_prep = _scene(dataset, scene_id, im_id, obj_id, crop_to_mask, scene_prep)
+        t0 = time.perf_counter() - t_prep
         if len(scene) == 0:
             return "failed", ("scene has no valid depth", time.perf_counter() - t0)
         if feature_cache is not None and hasattr(est, "describe_scene") and hasattr(est, "stage_"):
-            feats, t_feat = _cached_features(est, scene, feature_cache, scene_id, im_id, obj_id, crop_to_mask)
+            feats, t_feat = _cached_features(est, scene, feature_cache, scene_id, im_id, obj_id, crop_to_mask,
+                                             scene_prep)
             result = est.estimate_features(feats)
             result = PoseEstimate(result.T_sensor_model, result.score, result.time_s + t_feat, result.extras,
                                   result.failure)
@@ -199,7 +214,7 @@ def estimate_target(dataset, method: str, params: dict, scene_id: int, im_id: in
             result = PoseEstimate(np.asarray(result, dtype=np.float64), 1.0, time.perf_counter() - t0)
         except (TypeError, ValueError) as exc:
             return "failed", (f"estimator returned {type(result).__name__}: {exc}", time.perf_counter() - t0)
-    elapsed = result.time_s if result.time_s > 0 else time.perf_counter() - t0
+    elapsed = result.time_s + t_prep if result.time_s > 0 else time.perf_counter() - t0
     if result.T_sensor_model is None or result.failure:
         return "failed", (result.failure or "no pose", elapsed)
     T = np.asarray(result.T_sensor_model, dtype=np.float64)
@@ -221,7 +236,7 @@ def _work(job: dict):
     ds = _dataset(job["root"], job["split"])
     return estimate_target(ds, job["method"], job["params"], job["scene_id"], job["im_id"], job["obj_id"],
                            refine=job["refine"], crop_to_mask=job["crop_to_mask"],
-                           feature_cache=job["feature_cache"])
+                           feature_cache=job["feature_cache"], scene_prep=job.get("scene_prep", "table"))
 
 
 # ---------------------------------------------------------------- driver
@@ -240,7 +255,8 @@ def _targets(dataset, targets):
 
 
 def run_estimation(dataset, method: str, out_csv, targets=None, workers: int | None = None, refine=None,
-                   crop_to_mask: bool = False, params: dict | None = None, feature_cache=None) -> RunSummary:
+                   crop_to_mask: bool = False, params: dict | None = None, feature_cache=None,
+                   scene_prep: str = "table") -> RunSummary:
     """Estimate every target with one method; write the BOP results CSV (resumable).
 
     Parameters
@@ -259,6 +275,10 @@ def run_estimation(dataset, method: str, out_csv, targets=None, workers: int | N
         features there (keyed by image, crop and stage parameters), so the six methods
         and reruns describe each image once. The ``time`` column then counts the feature
         stage only for the run that computed it.
+    scene_prep : "table" (default) or "none"; the scene preparation of every image before
+        the method (``taskpose.estimators.scene.prepare_scene``: working range, the support
+        plane and a thin band above it removed, 1 mm voxels); "none" gives the methods the
+        raw cloud of the whole image. Counted in the ``time`` column.
 
     One pose per target (the method's best), also when ``inst_count > 1``.
     Each worker fits the estimator once per object and keeps it.
@@ -268,6 +288,10 @@ def run_estimation(dataset, method: str, out_csv, targets=None, workers: int | N
     RunSummary
     """
     params = dict(params or {})
+    from .scene import SCENE_PREPS
+    if scene_prep not in SCENE_PREPS:
+        raise InputError(f"unknown scene preparation {scene_prep!r}; available: {', '.join(SCENE_PREPS)}",
+                         field="scene_prep")
     if refine is not None:
         from .refine import get_refiner
         get_refiner(refine)  # fail early on an unknown name
@@ -289,7 +313,7 @@ def run_estimation(dataset, method: str, out_csv, targets=None, workers: int | N
     try:
         if workers is not None and int(workers) <= 1 or len(todo) <= 1:
             ex = make_executor(1)
-            fn = _InProcess(dataset, method, params, refine, crop_to_mask, feature_cache)
+            fn = _InProcess(dataset, method, params, refine, crop_to_mask, feature_cache, scene_prep)
             items = todo
         else:
             ex = make_executor(workers)
@@ -298,7 +322,7 @@ def run_estimation(dataset, method: str, out_csv, targets=None, workers: int | N
             split = getattr(dataset, "split", None)
             items = [{"root": str(root), "split": split, "method": method, "params": params,
                       "scene_id": t.scene_id, "im_id": t.im_id, "obj_id": t.obj_id, "refine": refine,
-                      "crop_to_mask": crop_to_mask,
+                      "crop_to_mask": crop_to_mask, "scene_prep": scene_prep,
                       "feature_cache": None if feature_cache is None else str(feature_cache)} for t in todo]
         with ex:
             for index, (status, payload) in ex.map(fn, items, chunksize=1, desc=f"estimate {method}",
@@ -321,10 +345,12 @@ def run_estimation(dataset, method: str, out_csv, targets=None, workers: int | N
 class _InProcess:
     """The work function of an in-process run: uses the caller's dataset object."""
 
-    def __init__(self, dataset, method, params, refine, crop_to_mask, feature_cache=None):
+    def __init__(self, dataset, method, params, refine, crop_to_mask, feature_cache=None, scene_prep="table"):
         self.dataset, self.method, self.params = dataset, method, params
         self.refine, self.crop_to_mask, self.feature_cache = refine, crop_to_mask, feature_cache
+        self.scene_prep = scene_prep
 
     def __call__(self, t):
         return estimate_target(self.dataset, self.method, self.params, t.scene_id, t.im_id, t.obj_id,
-                               refine=self.refine, crop_to_mask=self.crop_to_mask, feature_cache=self.feature_cache)
+                               refine=self.refine, crop_to_mask=self.crop_to_mask, feature_cache=self.feature_cache,
+                               scene_prep=self.scene_prep)

@@ -310,8 +310,9 @@ def benchmark(dataset, methods, out, *, workers=None, refine=None, crop_to_mask=
         kw = {}
         if params and method in params:
             kw["params"] = params[method]
-        run_estimation(dataset, method, csv_path, workers=workers, refine=refine, crop_to_mask=crop_to_mask,
-                       scene_prep=scene_prep, **kw)
+        if scene_prep != "table":  # run_estimation's default
+            kw["scene_prep"] = scene_prep
+        run_estimation(dataset, method, csv_path, workers=workers, refine=refine, crop_to_mask=crop_to_mask, **kw)
         paths.append((method, csv_path))
     doc = evaluate(dataset, paths, out, **evaluate_kw)
     doc["benchmark"] = {"methods": list(methods), "workers": workers, "refine": refine,
