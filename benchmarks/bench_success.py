@@ -163,16 +163,18 @@ def bench_predict(model):
           f"{t_np:.2f} s -> {t_np / t:.0f}x")
 
 
-def bench_large(n, full=True, eval_rows=None):
+def bench_large(n, full=True, eval_rows=None, loo_subsample=None):
     lim = load_task("task3").limits
     s = sample_synthetic("task3", n, rng=2)
     if full:
         t = time.perf_counter()
-        model = SuccessModel(limits=lim, neighbors="local", random_state=0).fit(s.theta, s.y)
+        model = SuccessModel(limits=lim, neighbors="local", loo_subsample=loo_subsample,
+                             random_state=0).fit(s.theta, s.y)
         t = time.perf_counter() - t
         info, eff = model.fit_info_, model.cutoff_effect_
         warm = info.get("warm_start") or {}
-        print(f"fit N={n}: {t:.1f} s ({info['n_iter']} iterations, {info['n_eval']} evaluations at full N, "
+        rows = f"LOO over {loo_subsample} random samples" if loo_subsample else "all LOO terms"
+        print(f"fit N={n} ({rows}): {t:.1f} s ({info['n_iter']} iterations, {info['n_eval']} evaluations at full N, "
               f"warm start from {warm.get('n')} samples in {warm.get('time_s', 0):.1f} s); cut-off radius "
               f"{eff['radius']}: max |dp| {eff['max_abs_dp']:.1e} (mean {eff['mean_abs_dp']:.1e}) over "
               f"{eff['n_checked']} samples, mean {eff['mean_neighbours']:.0f} neighbours")
@@ -204,6 +206,8 @@ def main():
     ap.add_argument("--quick", action="store_true", help="skip N >= 100,000 and the statsmodels run")
     ap.add_argument("--skip-1e6", action="store_true")
     ap.add_argument("--full-1e5", action="store_true", help="run the whole fit at N=100,000 (else extrapolate)")
+    ap.add_argument("--run-1e6", action="store_true",
+                    help="also run the N=1,000,000 fit with loo_subsample=100,000 (about 10-30 min)")
     args = ap.parse_args()
     import numba
 
@@ -221,6 +225,8 @@ def main():
             bench_large(100_000, full=False, eval_rows=5000)
         if not args.skip_1e6:
             bench_large(1_000_000, full=False, eval_rows=1000)
+        if args.run_1e6:
+            bench_large(1_000_000, full=True, loo_subsample=100_000)
     print(load())
 
 

@@ -26,6 +26,9 @@ def register(subparsers) -> None:
                    help="exact sums, or the local cut-off for large N (default: auto)")
     p.add_argument("--radius", type=float, default=6.0, help="local cut-off in scaled distance (default 6)")
     p.add_argument("--max-iter", type=int, default=100, help="bandwidth search iterations (default 100)")
+    p.add_argument("--loo-subsample", type=int, default=None,
+                   help="search on the LOO terms of this many random samples (every sample still enters "
+                        "the sums); for N in the millions")
     p.add_argument("--seed", type=int, default=None, help="seed of the random checks; recorded as provenance")
     p.set_defaults(func=run)
 
@@ -99,7 +102,7 @@ def run(args) -> int:
         print(f"  iteration {it:3d}  LOO log-likelihood {ll:.4f}", file=sys.stderr, flush=True)
 
     model = SuccessModel(bandwidth=bandwidth, limits=limits, neighbors=args.neighbors, radius=args.radius,
-                         max_iter=args.max_iter, random_state=args.seed)
+                         max_iter=args.max_iter, loo_subsample=args.loo_subsample, random_state=args.seed)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         model.fit(samples.theta, samples.y, provenance=provenance, callback=progress)
