@@ -404,3 +404,18 @@ def _p_and_dp(sums):
     b = sums[:, 0] + sums[:, 7]
     p = sums[:, 0] / b
     return p, (sums[:, 1:7] - p[:, None] * (sums[:, 1:7] + sums[:, 8:14])) / b[:, None]
+
+
+@pytest.mark.parametrize("neighbors", ["exact", "local"])
+def test_loo_subsample_scales_the_chosen_terms(neighbors):
+    rng = np.random.default_rng(18)
+    theta, y = random_data(rng, 300, rot_range=0.2)
+    h = np.array([0.004, 0.004, 0.004, 0.1, 0.1, 0.1])
+    model = SuccessModel(bandwidth=h, limits=FULL, neighbors=neighbors, radius=40.0, loo_subsample=120,
+                         random_state=1).fit(theta, y)
+    p_ref, _ = ref_loo(theta, y, h)
+    rows = model._loo_rows
+    pc = np.clip(p_ref[rows], 1e-12, 1 - 1e-12)
+    expected = 300 / 120 * np.sum(np.where(y[rows] == 1, np.log(pc), np.log1p(-pc)))
+    assert model.fit_info_["objective"] == pytest.approx(expected, rel=1e-9)
+    assert model.fit_info_["loo_rows"] == 120
