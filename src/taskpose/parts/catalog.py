@@ -155,8 +155,8 @@ _SPECS = {
         bore_r=0.022, ribs=True, spigot_r=0.030, spigot_len=0.005, spigot_chamfer=0.0002),
     "motor_cap_2": FlangedPart(
         name="motor_cap_2", flange="disc", flange_size=(0.120, 0.120), flange_t=0.010, corner_r=0.0,
-        boss_r=0.025, boss_w=0.025, boss_h=0.028, pad_h=0.014, finger_gap=0.0004,
-        pin_x=0.047, hole_r=0.0042, hole_chamfer=0.0020,
+        boss_r=0.025, boss_w=0.025, boss_h=0.028, pad_h=0.014, finger_gap=0.0006,
+        pin_x=0.036, hole_r=0.0042, hole_chamfer=0.0020,
         bolt_holes=tuple((0.050 * np.cos(a), 0.050 * np.sin(a), 0.0033)
                          for a in np.deg2rad([45, 135, 225, 315, 90, 270])),
         bore_r=0.014, spigot_r=0.024, spigot_len=0.006, spigot_chamfer=0.0005),

@@ -69,7 +69,7 @@ class FingerSpec:
 
 
 _MARGIN = {"motor_cap_1": 0.0060, "motor_frame": 0.0038, "motor_cap_2": 0.0060, "faceplate": 0.0040}
-_TIP_HALF_Y = {"motor_cap_1": 0.0025, "motor_frame": 0.005, "motor_cap_2": 0.028, "faceplate": 0.058}
+_TIP_HALF_Y = {"motor_cap_1": 0.0025, "motor_frame": 0.005, "motor_cap_2": 0.038, "faceplate": 0.058}
 
 
 def finger_spec(name: str) -> FingerSpec:
