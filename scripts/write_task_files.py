@@ -25,7 +25,7 @@ PARTS = {"task1": ("motor_cap_1", 1), "task2": ("motor_frame", 2), "task3": ("mo
 # succeed and every single-axis limit of Table 1 fails (benchmarks/bench_sampling.py
 # and tests/test_sim.py measure it). tau_t, tau_r judge the installed pose measured
 # with the marker; the locating spigot and pin bring a part that went in within
-# 0.2 mm and 0.2 degrees, so 1 mm and 1 degree separate installed from not.
+# about 0.2 mm and 0.3 degrees, so 1 mm and 1 degree separate installed from not.
 TASK_SETTINGS = {
     "task1": dict(tau_t=1.0e-3, tau_r_deg=1.0, f_max=dict(grasp=50.0, carry=60.0, install=150.0),
                   criterion="install_pose"),
