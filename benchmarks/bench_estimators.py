@@ -7,9 +7,12 @@ The SHOT feature stage of the scene and its matching to the model are
 computed once per image and shared by the six correspondence methods (they
 use the same stage parameters, so the same model features); that time,
 measured in the same run, is the baseline of the ratios. PPF and FPFH
-run on the raw scene (their own features included in their time).
+run on the scene itself (their own features included in their time). Every
+scene is first prepared as ``run_estimation`` does (``--scene-prep table``:
+the table plane and far range removed, 1 mm voxels; its time is printed and
+counted in every method's time); ``--scene-prep none`` gives the raw cloud.
 
-Usage: python benchmarks/bench_estimators.py [--images-per-part N] [--methods a,b]
+Usage: python benchmarks/bench_estimators.py [--images-per-part N] [--methods a,b] [--scene-prep table|none]
 """
 from __future__ import annotations
 
@@ -25,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from estimator_synth import adi, fused_model_cloud, random_pose, render_scene  # noqa: E402
 from taskpose.estimators import get_estimator  # noqa: E402
 from taskpose.estimators.refine import icp_refine  # noqa: E402
+from taskpose.estimators.scene import SCENE_PREPS, prepare_scene  # noqa: E402
 from taskpose.estimators.stage import match_features  # noqa: E402
 from taskpose.parts import PART_NAMES, part_mesh  # noqa: E402
 
@@ -35,12 +39,13 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--images-per-part", type=int, default=2)
     ap.add_argument("--methods", default=",".join(METHODS))
+    ap.add_argument("--scene-prep", default="table", choices=SCENE_PREPS)
     args = ap.parse_args(argv)
     methods = args.methods.split(",")
     times = {m: [] for m in methods}
     times_icp = {m: [] for m in methods}
     ok = {m: 0 for m in methods}
-    feature_times, n_images = [], 0
+    feature_times, prep_times, n_images = [], [], 0
     for k, name in enumerate(PART_NAMES):
         mesh = part_mesh(name)
         other = part_mesh(PART_NAMES[(k + 1) % len(PART_NAMES)])
@@ -53,6 +58,10 @@ def main(argv=None):
             T_other = T.copy()
             T_other[0, 3] += 0.16
             scene, _ = render_scene(mesh, T, rng, table=True, distractor=other, T_distractor=T_other, crop=False)
+            t0 = time.perf_counter()
+            scene = prepare_scene(scene, args.scene_prep).cloud
+            t_prep = time.perf_counter() - t0
+            prep_times.append(t_prep)
             shared = None
             n_images += 1
             for m, est in ests.items():
@@ -67,7 +76,7 @@ def main(argv=None):
                 else:
                     t0 = time.perf_counter()
                     r = est.estimate(scene)
-                dt = time.perf_counter() - t0
+                dt = time.perf_counter() - t0 + t_prep
                 times[m].append(dt)
                 if r.ok:
                     t1 = time.perf_counter()
@@ -79,7 +88,8 @@ def main(argv=None):
             print(f"  {name} image {i}: {len(scene)} points, {len(shared) if shared is not None else 0} keypoints",
                   file=sys.stderr)
     base = float(np.median(feature_times)) if feature_times else float("nan")
-    print(f"\nscene features + matching (SHOT, shared by ransac..si): median {base:.3f} s/image over {n_images} images\n")
+    print(f"\nscene preparation ({args.scene_prep}): median {np.median(prep_times):.3f} s/image, in every time below")
+    print(f"scene features + matching (SHOT, shared by ransac..si): median {base:.3f} s/image over {n_images} images\n")
     print(f"{'method':8s} {'median s':>9s} {'x features':>10s} {'+ICP s':>8s} {'x features':>10s} "
           f"{'ADI<10% (after ICP)':>20s}")
     for m in methods:
