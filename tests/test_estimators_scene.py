@@ -113,6 +113,14 @@ def test_voxel_thinning_keeps_one_point_per_voxel():
     assert len(prep.cloud) == len(keys)
 
 
+def test_no_dominant_plane_keeps_everything():
+    rng = np.random.default_rng(0)
+    v = rng.normal(size=(5000, 3))
+    ball = 0.05 * v / np.linalg.norm(v, axis=1, keepdims=True) + [0.0, 0.0, 0.5]  # a sphere, no plane
+    prep = prepare_scene(PointCloud(ball), "table", voxel=None)
+    assert prep.plane is None and len(prep.cloud) == len(ball)
+
+
 def test_option_off_gives_the_raw_cloud():
     parts = _synthetic()
     cloud, _ = _cloud(parts)

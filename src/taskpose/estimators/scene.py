@@ -153,7 +153,7 @@ def _voxel_thin(cloud: PointCloud, voxel: float) -> PointCloud:
 def prepare_scene(cloud: PointCloud, mode: str = DEFAULT_SCENE_PREP, *, plane_from: PointCloud | None = None,
                   max_range: float | None = 1.0, plane_distance_m: float = 0.003, band: float = 0.0015,
                   band_max: float = 0.004, noise_k: float = 3.0, voxel: float | None = 0.001,
-                  seed: int | None = 0) -> PreparedScene:
+                  min_plane_fraction: float = 0.25, seed: int | None = 0) -> PreparedScene:
     """The scene the estimators see: working range, support plane removed, voxel-thinned.
 
     Parameters
@@ -162,12 +162,17 @@ def prepare_scene(cloud: PointCloud, mode: str = DEFAULT_SCENE_PREP, *, plane_fr
     mode : "table" (the default preparation) or "none" (``cloud`` unchanged)
     plane_from : PointCloud, optional; fit the plane on this cloud instead (the whole
         image when ``cloud`` is a crop to a mask, whose plane would be a face of the part)
-    max_range : float or None, metres; points farther from the sensor are dropped
+    max_range : float or None, metres; points farther from the sensor are dropped (the
+        benchmark's cameras are 0.3-0.8 m from the target, its parts at most 0.9 m away)
     plane_distance_m : RANSAC inlier distance of the plane fit, metres
     band : minimum height above the plane removed with it, metres
     band_max : maximum height band, metres (below the thinnest part's height)
     noise_k : the band in robust standard deviations of the table's depth noise
     voxel : float or None, metres; voxel of the final thinning (None or 0: none)
+    min_plane_fraction : the plane is removed only when it holds at least this share of
+        the points in range (the table is 60-95 % of the benchmark's images), so a
+        scene without a dominant plane is left whole. A crop to one part, whose largest
+        plane may be a face of it, needs ``plane_from`` (the whole image) or "none".
     seed : int or None, seed of the plane RANSAC
 
     Returns
@@ -195,6 +200,10 @@ def prepare_scene(cloud: PointCloud, mode: str = DEFAULT_SCENE_PREP, *, plane_fr
     plane = None
     if len(src) >= 100:
         plane, inliers = fit_support_plane(src, distance=plane_distance_m, seed=seed)
+        stats["plane_fraction"] = float(inliers.mean())
+        if inliers.mean() < min_plane_fraction:
+            plane = None
+    if plane is not None:
         # depth noise of the table, scaled to 1 m: stereo noise grows with range^2
         z2 = np.maximum((src[inliers] ** 2).sum(axis=1), 1e-12)
         r = plane_distance(src[inliers], plane) / z2
