@@ -10,7 +10,7 @@ TEST_DEBS := chromium chromium-driver
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: demo test test-all bench env clean
+.PHONY: demo test test-all bench env clean task-models
 
 $(STAMP): pyproject.toml scripts/system-deps.sh
 	bash scripts/system-deps.sh
@@ -31,6 +31,10 @@ test: $(STAMP)
 test-all: $(STAMP)
 	bash scripts/system-deps.sh $(TEST_DEBS)
 	$(BIN)/python -m pytest -q
+
+# Regenerate the shipped task models: 3,300 simulated samples per task, then the fit (about 20 min on 2 cores).
+task-models: $(STAMP)
+	bash scripts/make_task_models.sh 3300
 
 bench: $(STAMP)
 	for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
