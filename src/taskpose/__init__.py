@@ -10,5 +10,9 @@ import os as _os
 # Open3D bundles an old TBB that numba cannot use (it warns, then falls back);
 # choose OpenMP up front. Users can still override it.
 _os.environ.setdefault("NUMBA_THREADING_LAYER", "omp")
+# Without a display MuJoCo must render through EGL; it reads this once, when first imported.
+if not _os.environ.get("DISPLAY"):
+    _os.environ.setdefault("MUJOCO_GL", "egl")
+    _os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 __version__ = "0.1.0"
