@@ -4,6 +4,7 @@ from __future__ import annotations
 import sys
 
 from ..errors import InputError
+from ._common import add_executor_args, executor_from_args
 from .evaluate import add_evaluation_args, evaluation_kwargs, print_outcome
 
 
@@ -14,14 +15,13 @@ def register(subparsers) -> None:
     p.add_argument("--dataset", required=True, help="dataset folder")
     p.add_argument("--methods", required=True, help="comma-separated estimator names, e.g. gc,hg,ppf")
     p.add_argument("-o", "--out", required=True, help="output folder")
-    p.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="local worker processes for estimation (default: every core)")
     p.add_argument("--refine", default=None, help="pose refinement passed to the estimators (e.g. icp)")
     p.add_argument("--crop-to-mask", action="store_true", help="estimate on the ground-truth visible mask only")
     p.add_argument("--scene-prep", default="table", choices=["table", "none"],
                    help="scene preparation before estimation: 'table' removes the support plane, far range "
                         "and thins to 1 mm (default); 'none' gives the methods the raw cloud")
     add_evaluation_args(p)
+    add_executor_args(p)
     p.set_defaults(func=run)
 
 
@@ -31,8 +31,15 @@ def run(args) -> int:
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     if not methods:
         raise InputError("--methods: give at least one estimator name")
-    doc = benchmark(args.dataset, methods, args.out, workers=args.workers, refine=args.refine,
-                    crop_to_mask=args.crop_to_mask, scene_prep=args.scene_prep, **evaluation_kwargs(args))
+    kw = {}
+    if args.scheduler:
+        kw["executor"] = executor = executor_from_args(args)
+    try:
+        doc = benchmark(args.dataset, methods, args.out, workers=args.workers, refine=args.refine,
+                        crop_to_mask=args.crop_to_mask, scene_prep=args.scene_prep, **kw, **evaluation_kwargs(args))
+    finally:
+        if "executor" in kw:
+            executor.close()
     print_outcome(doc, args.out)
     print(f"wrote {args.out}/report.html", file=sys.stderr)
     return 0

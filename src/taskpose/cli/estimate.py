@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import sys
 
+from ._common import add_executor_args, executor_from_args
 from ..errors import InputError
 
 
@@ -29,7 +30,6 @@ def register(subparsers) -> None:
                    help="ransac, nnsr, hg, st, gc, si, ppf, fpfh, a plugin name, or module:Class")
     p.add_argument("-o", "--out", required=True, help="results CSV")
     p.add_argument("--targets", default=None, help="BOP targets JSON (default: the dataset's targets)")
-    p.add_argument("--workers", type=int, default=None, metavar="N", help="worker processes (default: every core)")
     p.add_argument("--refine", default=None, choices=["icp"], help="refine every pose by ICP")
     p.add_argument("--crop-to-mask", action="store_true",
                    help="estimate on the ground-truth visible mask only (factors detection out)")
@@ -39,15 +39,17 @@ def register(subparsers) -> None:
     p.add_argument("--feature-cache", default=None, metavar="DIR",
                    help="keep scene features per image in DIR, shared by the correspondence methods and reruns")
     p.add_argument("--params", default=None, metavar="JSON", help='estimator parameters, e.g. \'{"gc_threshold": 8}\'')
+    add_executor_args(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from ..estimators.run import run_estimation
 
-    s = run_estimation(args.dataset, args.method, args.out, targets=args.targets, workers=args.workers,
-                       refine=args.refine, crop_to_mask=args.crop_to_mask, params=_params(args.params),
-                       feature_cache=args.feature_cache, scene_prep=args.scene_prep)
+    with executor_from_args(args) as executor:
+        s = run_estimation(args.dataset, args.method, args.out, targets=args.targets, refine=args.refine,
+                           crop_to_mask=args.crop_to_mask, params=_params(args.params),
+                           feature_cache=args.feature_cache, scene_prep=args.scene_prep, executor=executor)
     print(f"{args.method}: {s.estimated} poses, {s.failed} failed, {s.skipped} already done -> {s.out}"
           + (f" (failures: {s.failures})" if s.failed else ""), file=sys.stderr)
     return 0

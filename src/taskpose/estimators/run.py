@@ -256,7 +256,7 @@ def _targets(dataset, targets):
 
 def run_estimation(dataset, method: str, out_csv, targets=None, workers: int | None = None, refine=None,
                    crop_to_mask: bool = False, params: dict | None = None, feature_cache=None,
-                   scene_prep: str = "table") -> RunSummary:
+                   scene_prep: str = "table", executor=None) -> RunSummary:
     """Estimate every target with one method; write the BOP results CSV (resumable).
 
     Parameters
@@ -279,6 +279,8 @@ def run_estimation(dataset, method: str, out_csv, targets=None, workers: int | N
         the method (``taskpose.estimators.scene.prepare_scene``: working range, the support
         plane and a thin band above it removed, 1 mm voxels); "none" gives the methods the
         raw cloud of the whole image. Counted in the ``time`` column.
+    executor : a ``taskpose.parallel`` Executor to run on (local processes or a Dask
+        cluster; the caller closes it); overrides ``workers``
 
     One pose per target (the method's best), also when ``inst_count > 1``.
     Each worker fits the estimator once per object and keeps it.
@@ -311,12 +313,12 @@ def run_estimation(dataset, method: str, out_csv, targets=None, workers: int | N
     res_fh = _open_append(out, RESULTS_HEADER)
     fail_fh = _open_append(fail_path, FAILURES_HEADER)
     try:
-        if workers is not None and int(workers) <= 1 or len(todo) <= 1:
+        if executor is None and (workers is not None and int(workers) <= 1 or len(todo) <= 1):
             ex = make_executor(1)
             fn = _InProcess(dataset, method, params, refine, crop_to_mask, feature_cache, scene_prep)
             items = todo
         else:
-            ex = make_executor(workers)
+            ex = _Borrowed(executor) if executor is not None else make_executor(workers)
             fn = _work
             root = getattr(dataset, "root", None)
             split = getattr(dataset, "split", None)
@@ -340,6 +342,22 @@ def run_estimation(dataset, method: str, out_csv, targets=None, workers: int | N
         res_fh.close()
         fail_fh.close()
     return RunSummary(out, fail_path, n_ok, n_failed, skipped)
+
+
+class _Borrowed:
+    """A caller's executor, used as a context manager that does not close it."""
+
+    def __init__(self, executor):
+        self._executor = executor
+
+    def __enter__(self):
+        return self._executor
+
+    def __exit__(self, *exc):
+        return False
+
+    def __getattr__(self, name):
+        return getattr(self._executor, name)
 
 
 class _InProcess:

@@ -285,7 +285,7 @@ def evaluate(dataset, results, out, *, models=None, targets=None, n_boot=1000, s
 
 
 def benchmark(dataset, methods, out, *, workers=None, refine=None, crop_to_mask=False, report=True,
-              params=None, scene_prep="table", **evaluate_kw) -> dict:
+              params=None, scene_prep="table", executor=None, **evaluate_kw) -> dict:
     """Estimate with each method, evaluate, and write the report (``out/report.html``).
 
     Parameters
@@ -295,6 +295,7 @@ def benchmark(dataset, methods, out, *, workers=None, refine=None, crop_to_mask=
     out : output folder; results go to ``out/results/<method>.csv`` (resumable)
     workers, refine, crop_to_mask, scene_prep : passed to ``run_estimation``
     params : dict method -> dict of estimator parameters, optional
+    executor : a ``taskpose.parallel`` Executor (e.g. a Dask cluster) shared by every method's run
     evaluate_kw : passed to ``evaluate``
     """
     from ..estimators import run_estimation
@@ -312,6 +313,8 @@ def benchmark(dataset, methods, out, *, workers=None, refine=None, crop_to_mask=
             kw["params"] = params[method]
         if scene_prep != "table":  # run_estimation's default
             kw["scene_prep"] = scene_prep
+        if executor is not None:
+            kw["executor"] = executor
         run_estimation(dataset, method, csv_path, workers=workers, refine=refine, crop_to_mask=crop_to_mask, **kw)
         paths.append((method, csv_path))
     doc = evaluate(dataset, paths, out, **evaluate_kw)

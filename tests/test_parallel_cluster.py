@@ -1,0 +1,60 @@
+"""The commands on a Dask LocalCluster: same output as one process, and a killed worker survived."""
+import os
+import signal
+import threading
+
+import pytest
+
+from taskpose.dataset import load_dataset
+from taskpose.estimators import run_estimation
+from taskpose.parallel import DaskExecutor
+from taskpose.samples import read_samples
+from taskpose.sampling.runner import collect_samples
+from taskpose.sampling.log import read_log
+
+FIXTURES = os.path.join(os.path.dirname(__file__), "fixtures")
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    ex = DaskExecutor("local:2")
+    yield ex
+    ex.close()
+
+
+def _rows_without_time(path):
+    lines = open(path).read().splitlines()
+    return sorted(",".join(line.split(",")[:-1]) for line in lines[1:])
+
+
+def test_sampling_on_a_cluster_writes_the_same_log(tmp_path, cluster):
+    collect_samples("task1", 40, tmp_path / "one.csv", setup="scripted", seed=5, workers=1, progress=False)
+    collect_samples("task1", 40, tmp_path / "dask.csv", setup="scripted", seed=5, executor=cluster, progress=False)
+    assert (tmp_path / "one.csv").read_text() == (tmp_path / "dask.csv").read_text()
+
+
+def test_estimation_on_a_cluster_gives_the_same_rows(tmp_path, cluster):
+    ds = load_dataset(os.path.join(FIXTURES, "bop_tiny"))
+    run_estimation(ds, "hg", tmp_path / "one.csv", workers=1)
+    run_estimation(ds, "hg", tmp_path / "dask.csv", executor=cluster)
+    one = _rows_without_time(tmp_path / "one.csv")
+    assert len(one) == len(ds.targets())
+    assert _rows_without_time(tmp_path / "dask.csv") == one
+
+
+def test_a_worker_killed_mid_run_loses_and_duplicates_nothing(tmp_path, cluster):
+    n = 50
+    collect_samples("task4", n, tmp_path / "one.csv", setup="sim", seed=3, workers=1, progress=False)
+    pids = list(cluster.client.run(os.getpid).values())
+    killer = threading.Timer(4.0, lambda: os.kill(pids[0], signal.SIGKILL))
+    killer.start()
+    try:
+        collect_samples("task4", n, tmp_path / "dask.csv", setup="sim", seed=3, executor=cluster, progress=False)
+    finally:
+        killer.join()
+    assert pids[0] not in cluster.client.run(os.getpid).values(), "the worker was not killed during the run"
+    log = read_log(tmp_path / "dask.csv")
+    indices = [a.index for a in log.attempts]
+    assert indices == list(range(len(indices)))  # every attempt once, in order
+    assert len(read_samples(tmp_path / "dask.csv").y) == n
+    assert (tmp_path / "one.csv").read_text() == (tmp_path / "dask.csv").read_text()
