@@ -7,7 +7,9 @@
 # Usage: scripts/system-deps.sh [extra Debian packages...]
 set -euo pipefail
 need=()
-have_lib() { ldconfig -p 2>/dev/null | grep -q "$1"; }
+# grep without -q reads all of ldconfig's output: -q would close the pipe early and, under
+# pipefail, the SIGPIPE of ldconfig would make a present library look missing.
+have_lib() { ldconfig -p 2>/dev/null | grep -F "$1" >/dev/null; }
 have_lib 'libusb-1.0.so.0' || need+=(libusb-1.0-0)
 have_lib 'libEGL.so.1' || need+=(libegl1)
 have_lib 'libEGL_mesa.so.0' || need+=(libegl-mesa0 libgl1-mesa-dri)
