@@ -92,3 +92,15 @@ def test_auto_chunksize():
     assert auto_chunksize(10_000, 2, 0.1) == 50      # 5 s of work per chunk
     assert auto_chunksize(40, 2, 0.1) == 5           # at least 4 chunks per worker
     assert auto_chunksize(1, 8, 1.0) == 1
+
+
+def test_chunks_keep_the_overhead_small():
+    assert InProcessExecutor().chunksize_for(0.1) == 1
+    ex = ProcessExecutor(2)
+    assert ex.chunksize_for(0.1) == 1          # 1 ms per chunk is < 2 % of 0.1 s
+    assert ex.chunksize_for(0.001) == 50
+    ex.close()
+
+
+def test_dask_chunks_hold_seconds_of_work(dask_local):
+    assert dask_local.chunksize_for(0.1) == 10  # 20 ms per chunk, 2 % of 1 s

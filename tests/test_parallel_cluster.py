@@ -43,16 +43,16 @@ def test_estimation_on_a_cluster_gives_the_same_rows(tmp_path, cluster):
 
 
 def test_a_worker_killed_mid_run_loses_and_duplicates_nothing(tmp_path, cluster):
-    n = 50
+    n = 100
     collect_samples("task4", n, tmp_path / "one.csv", setup="sim", seed=3, workers=1, progress=False)
-    pids = list(cluster.client.run(os.getpid).values())
-    killer = threading.Timer(4.0, lambda: os.kill(pids[0], signal.SIGKILL))
+    address, pid = next(iter(cluster.client.run(os.getpid).items()))
+    killer = threading.Timer(2.0, lambda: os.kill(pid, signal.SIGKILL))
     killer.start()
     try:
         collect_samples("task4", n, tmp_path / "dask.csv", setup="sim", seed=3, executor=cluster, progress=False)
     finally:
         killer.join()
-    assert pids[0] not in cluster.client.run(os.getpid).values(), "the worker was not killed during the run"
+    assert address not in cluster.client.scheduler_info()["workers"], "the worker was not killed during the run"
     log = read_log(tmp_path / "dask.csv")
     indices = [a.index for a in log.attempts]
     assert indices == list(range(len(indices)))  # every attempt once, in order

@@ -89,6 +89,14 @@ class Executor:
     """
 
     workers: int = 1
+    #: Fixed cost of sending one chunk to a worker and back (seconds, measured order of magnitude).
+    task_overhead_s: float = 0.0
+
+    def chunksize_for(self, seconds_per_item: float, max_overhead: float = 0.02) -> int:
+        """Items per chunk that keep the per-chunk overhead below ``max_overhead`` of the work."""
+        if self.task_overhead_s <= 0:
+            return 1
+        return max(1, int(np.ceil(self.task_overhead_s / (max_overhead * max(seconds_per_item, 1e-9)))))
 
     def map(self, fn: Callable[[Any], Any], items: Iterable[Any], *, chunksize: int = 1,
             desc: str | None = None, total: int | None = None, bar=None) -> Iterator[tuple[int, Any]]:
@@ -147,6 +155,8 @@ class InProcessExecutor(Executor):
 class ProcessExecutor(Executor):
     """Local worker processes (``spawn``, one thread each), a bounded queue of chunks."""
 
+    task_overhead_s = 0.001
+
     def __init__(self, workers: int):
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
@@ -193,6 +203,8 @@ class DaskExecutor(Executor):
     retries : times a chunk whose function raised is retried; chunks lost with a
         dead worker are recomputed by the scheduler itself
     """
+
+    task_overhead_s = 0.02  # measured 7-25 ms per chunk on a 2-worker LocalCluster
 
     def __init__(self, scheduler: str, retries: int = 2):
         from dask.distributed import Client, LocalCluster

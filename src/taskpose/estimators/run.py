@@ -327,7 +327,9 @@ def run_estimation(dataset, method: str, out_csv, targets=None, workers: int | N
                       "crop_to_mask": crop_to_mask, "scene_prep": scene_prep,
                       "feature_cache": None if feature_cache is None else str(feature_cache)} for t in todo]
         with ex:
-            for index, (status, payload) in ex.map(fn, items, chunksize=1, desc=f"estimate {method}",
+            # ~0.5 s per image: a Dask cluster gets a few images per chunk.
+            chunksize = ex.chunksize_for(0.5) if hasattr(ex, "chunksize_for") else 1
+            for index, (status, payload) in ex.map(fn, items, chunksize=chunksize, desc=f"estimate {method}",
                                                     total=len(items)):
                 t = todo[index]
                 if status == "ok":

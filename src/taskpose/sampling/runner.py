@@ -99,7 +99,8 @@ def _run_job(job: Job) -> Attempt:
 
 def run_jobs(executor, jobs):
     """Run jobs on ``executor``; yields Attempts in completion order (a generator; close it to stop)."""
-    for _, result in executor.map(_run_job, jobs, chunksize=1):
+    # ~0.1 s per simulated attempt: a Dask cluster gets several attempts per chunk.
+    for _, result in executor.map(_run_job, jobs, chunksize=executor.chunksize_for(0.1)):
         yield result
 
 
