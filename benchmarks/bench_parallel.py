@@ -106,7 +106,7 @@ def main():
     per_attempt = s["in-process"][0] / s["in-process"][1]
     dask_overhead = s["dask local:2"][0] - s["2 processes"][0]
     chunks = s["dask local:2"][1]
-    print(f"dask overhead per chunk (1 attempt): {1000 * dask_overhead / chunks:+.1f} ms "
+    print(f"dask overhead per attempt: {1000 * dask_overhead / chunks:+.1f} ms "
           f"= {100 * dask_overhead / chunks / per_attempt:+.1f}% of its work "
           f"(against 2 local processes, same work)")
     o = bench_overheads()

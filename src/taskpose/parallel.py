@@ -182,9 +182,14 @@ class ProcessExecutor(Executor):
                     exhausted = True
             if not in_flight:
                 return
-            done, in_flight = cf.wait(in_flight, return_when=cf.FIRST_COMPLETED)
-            for future in done:
-                yield future.result()
+            try:
+                done, in_flight = cf.wait(in_flight, return_when=cf.FIRST_COMPLETED)
+                for future in done:
+                    yield future.result()
+            except GeneratorExit:
+                for future in in_flight:  # queued chunks are dropped; running ones finish unseen
+                    future.cancel()
+                raise
 
     def close(self) -> None:
         if self._pool is not None:
@@ -248,15 +253,21 @@ class DaskExecutor(Executor):
             n_pending += 1
             if n_pending >= window:
                 break
-        for future in pending:
-            n_pending -= 1
-            result = future.result()
-            future.release()
-            chunk = next(chunks, None)
-            if chunk is not None:
-                pending.add(self._client.submit(_run_chunk, fn, chunk, pure=False, retries=self.retries))
-                n_pending += 1
-            yield result
+        try:
+            for future in pending:
+                n_pending -= 1
+                result = future.result()
+                future.release()
+                chunk = next(chunks, None)
+                if chunk is not None:
+                    pending.add(self._client.submit(_run_chunk, fn, chunk, pure=False, retries=self.retries))
+                    n_pending += 1
+                yield result
+        finally:
+            # A caller that stops early (enough samples) must not leave chunks running on the cluster.
+            leftover = list(pending.futures)
+            if leftover:
+                self._client.cancel(leftover)
 
     def close(self) -> None:
         self._client.close()
