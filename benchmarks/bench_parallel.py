@@ -28,6 +28,13 @@ def _executors():
     yield "dask local:2", lambda: DaskExecutor("local:2")
 
 
+def _drain(ex):
+    """Wait until a cluster has finished the warm-up's cancelled chunks (a running task is not interrupted)."""
+    client = getattr(ex, "client", None)
+    while client is not None and any(client.processing().values()):
+        time.sleep(0.05)
+
+
 def bench_sample(n_attempts: int, task: str) -> dict:
     from taskpose.sampling.runner import collect_samples
 
@@ -36,6 +43,7 @@ def bench_sample(n_attempts: int, task: str) -> dict:
         with make() as ex, tempfile.TemporaryDirectory() as tmp:
             # warm the workers (imports, MuJoCo model) outside the timed part
             collect_samples(task, 2, Path(tmp) / "warm.csv", seed=1, executor=ex, progress=False)
+            _drain(ex)
             t0 = time.perf_counter()
             log = collect_samples(task, n_attempts, Path(tmp) / "s.csv", seed=0, executor=ex, progress=False)
             times[name] = (time.perf_counter() - t0, log.next_index)

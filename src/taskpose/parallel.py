@@ -212,7 +212,12 @@ class DaskExecutor(Executor):
     task_overhead_s = 0.02  # measured 7-25 ms per chunk on a 2-worker LocalCluster
 
     def __init__(self, scheduler: str, retries: int = 2):
+        import dask
         from dask.distributed import Client, LocalCluster
+
+        # The workers' statistical profiler samples every thread's stack each 10 ms and
+        # takes the GIL to do so: a measurable tax on CPU-bound Python tasks.
+        dask.config.set({"distributed.worker.profile.enabled": False})
 
         self.scheduler = scheduler
         self.retries = int(retries)
@@ -244,7 +249,7 @@ class DaskExecutor(Executor):
 
         # A bounded window of submitted chunks keeps memory flat for huge runs
         # while keeping every worker busy.
-        window = 3 * self.workers
+        window = 2 * self.workers
         chunks = iter(chunks)
         pending = as_completed()
         n_pending = 0
