@@ -28,11 +28,17 @@ def _executors():
     yield "dask local:2", lambda: DaskExecutor("local:2")
 
 
-def _drain(ex):
-    """Wait until a cluster has finished the warm-up's cancelled chunks (a running task is not interrupted)."""
-    client = getattr(ex, "client", None)
-    while client is not None and any(client.processing().values()):
-        time.sleep(0.05)
+def _warm_sample(task):
+    import time as _time
+
+    import numpy as np
+
+    from taskpose.sampling.procedure import attempt
+    from taskpose.sampling.runner import _cached_setup
+    from taskpose.tasks import load_task
+
+    attempt(_cached_setup(load_task(task), "sim", ()), np.eye(4), 0, 0, None)
+    _time.sleep(0.5)  # hold this worker so that the next warm-up item lands on another one
 
 
 def bench_sample(n_attempts: int, task: str) -> dict:
@@ -42,8 +48,8 @@ def bench_sample(n_attempts: int, task: str) -> dict:
     for name, make in _executors():
         with make() as ex, tempfile.TemporaryDirectory() as tmp:
             # warm the workers (imports, MuJoCo model) outside the timed part
-            collect_samples(task, 2, Path(tmp) / "warm.csv", seed=1, executor=ex, progress=False)
-            _drain(ex)
+            # warm every worker (imports, MuJoCo model, EGL context) with exactly one attempt each
+            list(ex.map(_warm_sample, [task] * ex.workers))
             t0 = time.perf_counter()
             log = collect_samples(task, n_attempts, Path(tmp) / "s.csv", seed=0, executor=ex, progress=False)
             times[name] = (time.perf_counter() - t0, log.next_index)

@@ -215,9 +215,14 @@ class DaskExecutor(Executor):
         import dask
         from dask.distributed import Client, LocalCluster
 
-        # The workers' statistical profiler samples every thread's stack each 10 ms and
-        # takes the GIL to do so: a measurable tax on CPU-bound Python tasks.
-        dask.config.set({"distributed.worker.profile.enabled": False})
+        # Dask's workers poll themselves many times a second (stack profiler every 10 ms,
+        # event-loop tick every 20 ms, system and memory monitors), each time taking the
+        # GIL from the task: a measurable tax on CPU-bound Python. Poll rarely.
+        dask.config.set({"distributed.worker.profile.enabled": False,
+                         "distributed.admin.tick.interval": "1s",
+                         "distributed.admin.system-monitor.interval": "5s",
+                         "distributed.admin.system-monitor.gil.enabled": False,
+                         "distributed.worker.memory.monitor-interval": "1s"})
 
         self.scheduler = scheduler
         self.retries = int(retries)
