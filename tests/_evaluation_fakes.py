@@ -8,6 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from taskpose.se3 import phi
 from taskpose.tasks import Task
+from taskpose.dataset.bop import GtInstance, Target
 
 
 class AnalyticP:
@@ -28,21 +29,9 @@ class AnalyticP:
         return p
 
 
-@dataclass(frozen=True)
-class FakeTarget:
-    scene_id: int
-    im_id: int
-    obj_id: int
-    inst_count: int = 1
-    task: str | None = None
-    setting: str | None = None
-
-
-@dataclass(frozen=True)
-class FakeGt:
-    obj_id: int
-    T_sensor_model: np.ndarray
-    visib_fract: float | None = None
+# The real records of the dataset, not copies: the fakes differ only in where data comes from.
+FakeTarget = Target
+FakeGt = GtInstance
 
 
 @dataclass(frozen=True)
