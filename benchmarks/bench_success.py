@@ -95,7 +95,7 @@ def bench_loo(n, full_circle, numpy_rows):
     if full_circle:
         h[3:] = [0.4, 0.6, 1.0]
     kernel.loo_sums(theta[:50], 25, h)          # compile / load the cache
-    reps = 3 if n <= 5000 else 1
+    reps = 5 if n <= 5000 else 1
     t_ours, (sums, modes) = timed(lambda: kernel.loo_sums(theta, npos, h), reps)
     note = cpu_note(t_ours)
     idle_rate = n * (n - 1) / (CPU["last"] / 2) / 1e9
@@ -110,6 +110,27 @@ def bench_loo(n, full_circle, numpy_rows):
           f"{t_ours:.4f} s/eval, {pairs / t_ours / 1e9:.3f} G pairs/s {note} = {idle_rate:.2f} G pairs/s idle | NumPy (±1 copy"
           f"{', extrapolated from %d rows' % len(rows) if len(rows) < n else ''}) {t_np:.3f} s "
           f"-> {t_np / t_ours:.0f}x")
+    return pairs / t_ours
+
+
+def vector_width():
+    import numba
+    return 512 if "-prefer-256-bit" in (numba.config.CPU_FEATURES or "") else 256
+
+
+def bench_vector_width(rates):
+    """The same LOO runs in a child process that keeps LLVM's 256-bit default (taskpose/__init__.py)."""
+    env = dict(os.environ, TASKPOSE_VECTOR_WIDTH="256")
+    env.pop("NUMBA_CPU_FEATURES", None)
+    out = subprocess.run([sys.executable, __file__, "--loo-only"], env=env, capture_output=True, text=True,
+                         check=True).stdout
+    for line in out.splitlines():
+        if line.startswith("RATE "):
+            _, n, full, rate = line.split()
+            mine = rates.get((int(n), full == "1"))
+            if mine:
+                print(f"  256-bit vectors (LLVM default), N={n} {'full-circle' if full == '1' else 'Table 1'}: "
+                      f"{float(rate) / 1e9:.3f} G pairs/s -> full width {mine / float(rate):.2f}x")
 
 
 def bench_fit_3300():
@@ -198,13 +219,22 @@ def main():
     ap.add_argument("--quick", action="store_true", help="skip N >= 100,000 and the statsmodels run")
     ap.add_argument("--run-1e6", action="store_true", help="also run the N=1,000,000 fit (about 15-30 min)")
     ap.add_argument("--no-statsmodels", action="store_true", help="skip the statsmodels cv_ls run")
+    ap.add_argument("--loo-only", action="store_true", help=argparse.SUPPRESS)   # the 256-bit child run
     args = ap.parse_args()
     import numba
 
-    print(f"taskpose success benchmark; numba threads {numba.get_num_threads()}; {load()}")
+    if args.loo_only:
+        for full in (False, True):
+            print(f"RATE 3300 {int(full)} {bench_loo(3300, full, 50)}")
+        return
+    print(f"taskpose success benchmark; numba threads {numba.get_num_threads()}; "
+          f"{vector_width()}-bit vectors; {load()}")
+    rates = {}
     for n, rows in ((3300, 3300), (30000, 600)):
-        bench_loo(n, False, rows)
-        bench_loo(n, True, min(rows, 600))
+        rates[n, False] = bench_loo(n, False, rows)
+        rates[n, True] = bench_loo(n, True, min(rows, 600))
+    if vector_width() == 512:
+        bench_vector_width(rates)
     _, model = bench_fit_3300()
     bench_predict(model)
     if not args.quick:

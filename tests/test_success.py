@@ -1,5 +1,6 @@
 """The success model against independent references (paper Sec. 3.1, eqs. prob_grasp and G6D)."""
 import json
+import os
 import warnings
 
 import numpy as np
@@ -525,3 +526,21 @@ def test_loo_subsample_scales_the_chosen_terms(neighbors):
     expected = 300 / 120 * np.sum(np.where(y[rows] == 1, np.log(pc), np.log1p(-pc)))
     assert model.fit_info_["objective"] == pytest.approx(expected, rel=1e-9)
     assert model.fit_info_["loo_rows"] == 120
+
+
+@pytest.mark.parametrize("env,expect", [({}, "host"), ({"TASKPOSE_VECTOR_WIDTH": "256"}, None),
+                                        ({"NUMBA_CPU_FEATURES": "+avx2"}, "+avx2")])
+def test_full_width_vectors_only_where_the_cpu_has_them_and_the_user_did_not_choose(env, expect):
+    import subprocess
+    import sys
+
+    import llvmlite.binding as ll
+
+    base = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CPU_FEATURES", "TASKPOSE_VECTOR_WIDTH")}
+    out = subprocess.run([sys.executable, "-c", "import os, taskpose; print(os.environ.get('NUMBA_CPU_FEATURES'))"],
+                         env={**base, **env}, capture_output=True, text=True, check=True).stdout.strip()
+    if expect == "host":
+        host = ll.get_host_cpu_features()
+        assert out == (host.flatten() + ",-prefer-256-bit" if host.get("avx512f") else "None")
+    else:
+        assert out == str(expect)

@@ -443,9 +443,9 @@ def _loo_wrapped(Z, R, E, F, npos, rows, cst, form, out):
     for r in nb.prange(rows.shape[0]):
         i = rows[r]
         z0, z1, z2 = Z[0, i], Z[1, i], Z[2, i]
-        x = R[:, i].copy()
-        pq = F[:, i].copy()
-        pinv = E[:, i].copy()
+        x = (R[0, i], R[1, i], R[2, i])     # tuples: no allocation per row in the threads
+        pq = (F[0, i], F[1, i], F[2, i])
+        pinv = (E[0, i], E[1, i], E[2, i])
         if form == 2:
             a = _acc7w(Z, R, E, F, 0, npos, i, z0, z1, z2, x, pq, pinv, cst, 2)
             b = _acc7w(Z, R, E, F, npos, n, i, z0, z1, z2, x, pq, pinv, cst, 2)
@@ -491,9 +491,9 @@ def _predict_wrapped(Zq, Rq, Eq, Fq, Z, R, E, F, npos, cst, form, out):
     n = Z.shape[1]
     for i in nb.prange(Zq.shape[1]):
         z0, z1, z2 = Zq[0, i], Zq[1, i], Zq[2, i]
-        x = Rq[:, i].copy()
-        pq = Fq[:, i].copy()
-        pinv = Eq[:, i].copy()
+        x = (Rq[0, i], Rq[1, i], Rq[2, i])
+        pq = (Fq[0, i], Fq[1, i], Fq[2, i])
+        pinv = (Eq[0, i], Eq[1, i], Eq[2, i])
         if form == 2:
             sp, sp2 = _acc2w(Z, R, E, F, 0, npos, z0, z1, z2, x, pq, pinv, cst, 2)
             sn, sn2 = _acc2w(Z, R, E, F, npos, n, z0, z1, z2, x, pq, pinv, cst, 2)
