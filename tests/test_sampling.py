@@ -278,6 +278,37 @@ def test_resume_with_another_log_is_a_clear_error(tmp_path, capsys, other, field
     assert str(path) in err and f"field '{field}'" in err
 
 
+def test_resume_compares_what_attempts_depend_on_not_notes_or_symmetries(tmp_path):
+    """A symmetry or a note added to a task keeps its logs resumable; other limits do not."""
+    import dataclasses
+
+    path = tmp_path / "s.csv"
+    collect_samples(TASK1, 4, path, setup="scripted", progress=False)
+    half_turn = np.diag([-1.0, 1.0, -1.0, 1.0])[None]
+    annotated = dataclasses.replace(TASK1, notes="re-measured", symmetries=half_turn)
+    assert annotated.sha256 != TASK1.sha256 and annotated.sampling_sha256 == TASK1.sampling_sha256
+    log = collect_samples(annotated, 6, path, setup="scripted", progress=False, resume=True)
+    assert [a.index for a in log.attempts] == list(range(6))
+    narrower = dataclasses.replace(TASK1, limits=TASK1.limits * 0.5)
+    with pytest.raises(InputError, match="sampling_sha256") as err:
+        collect_samples(narrower, 8, path, setup="scripted", progress=False, resume=True)
+    assert err.value.field == "sampling_sha256"
+
+
+def test_a_log_without_the_sampling_hash_is_compared_by_the_full_hash(tmp_path):
+    path = tmp_path / "s.csv"
+    collect_samples(TASK1, 3, path, setup="scripted", progress=False)
+    old = tmp_path / "old.csv"
+    old.write_text("".join(line for line in path.read_text().splitlines(keepends=True)
+                           if not line.startswith("# sampling_sha256:")))
+    assert len(collect_samples(TASK1, 5, old, setup="scripted", progress=False, resume=True).attempts) == 5
+    import dataclasses
+
+    with pytest.raises(InputError, match="task_sha256"):
+        collect_samples(dataclasses.replace(TASK1, notes="changed"), 6, old, setup="scripted", progress=False,
+                        resume=True)
+
+
 def test_existing_log_without_resume_is_refused(tmp_path, capsys):
     path = tmp_path / "s.csv"
     path.write_text("precious\n")

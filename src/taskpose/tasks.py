@@ -52,6 +52,10 @@ def check_limits(limits, source="limits") -> np.ndarray:
     return lim
 
 
+#: Task fields that do not change what an attempt does (see ``Task.sampling_sha256``).
+NOT_SAMPLED = ("description", "symmetries", "model", "notes")
+
+
 @dataclass(frozen=True)
 class Task:
     """A programmed task of a robot cell.
@@ -113,6 +117,16 @@ class Task:
         """Hash of the task's content (not of its file's formatting)."""
         blob = json.dumps(self.to_json(), sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()
+
+    @property
+    def sampling_sha256(self) -> str:
+        """Hash of what an attempt depends on: the content without ``NOT_SAMPLED`` fields.
+
+        A sample log records it and ``--resume`` compares it, so adding a
+        symmetry, a note or a fitted model to a task keeps its logs resumable.
+        """
+        doc = {k: v for k, v in self.to_json().items() if k not in NOT_SAMPLED}
+        return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
     def model_path(self) -> Path | None:
         """Absolute path of the fitted model, when the task names one."""

@@ -5,11 +5,13 @@ Layout::
     # format: taskpose-sample-log 1
     # task: task1
     # task_sha256: <hash of the task's content>
+    # sampling_sha256: <hash of the content attempts depend on (Task.sampling_sha256)>
     # setup: mujoco
     # setup_version: 1
     # seed: 0
     # taskpose_version: 0.1.0
     # T_marker_grasp: <16 numbers, row-major>
+    # design: centred
     tx,ty,tz,rx,ry,rz,y,attempt,seed,status,reason,f_grasp,f_carry,f_install,err_t,err_r,diag
     <one row per attempt, valid or invalid>
 
@@ -41,8 +43,10 @@ COLUMNS = ("tx", "ty", "tz", "rx", "ry", "rz", "y", "attempt", "seed", "status",
            "f_grasp", "f_carry", "f_install", "err_t", "err_r", "diag")
 #: The header of logs written before the ``diag`` column (read, and resumed, as they are).
 LEGACY_COLUMNS = COLUMNS[:-1]
-#: Metadata that must agree for a log to be resumed.
-RESUME_KEYS = ("task", "task_sha256", "setup", "setup_version", "seed", "design")
+#: Metadata that must agree for a log to be resumed: the task's sampling hash,
+#: not its full one (``Task.sampling_sha256``); a log written before that key
+#: existed is compared by ``task_sha256`` instead.
+RESUME_KEYS = ("task", "sampling_sha256", "setup", "setup_version", "seed", "design")
 #: What a log written before a key existed meant by it.
 RESUME_DEFAULTS = {"design": "uniform"}
 
@@ -53,6 +57,7 @@ def run_metadata(task, setup_name: str, setup_version: str, seed: int, T_marker_
         "format": LOG_FORMAT,
         "task": task.name,
         "task_sha256": task.sha256,
+        "sampling_sha256": task.sampling_sha256,
         "setup": str(setup_name),
         "setup_version": str(setup_version),
         "seed": str(int(seed)),
@@ -226,6 +231,8 @@ def open_log(path, meta: dict, *, resume: bool = False) -> SampleLog:
     if contents.legacy:
         raise InputError("a log without the diag column (an older format): start a new log", path=path)
     for key in RESUME_KEYS:
+        if key == "sampling_sha256" and key not in contents.meta:
+            key = "task_sha256"
         have, want = contents.meta.get(key, RESUME_DEFAULTS.get(key)), str(meta.get(key, RESUME_DEFAULTS.get(key)))
         if have != want:
             raise InputError(f"this log was written with {key} {have!r}, not {want!r}; "
