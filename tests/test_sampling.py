@@ -278,6 +278,17 @@ def test_resume_with_another_log_is_a_clear_error(tmp_path, capsys, other, field
     assert str(path) in err and f"field '{field}'" in err
 
 
+def test_the_open_log_counts_what_the_file_holds(tmp_path):
+    path = tmp_path / "s.csv"
+    collect_samples(TASK1, 5, path, setup="scripted", progress=False, setup_options={"script": _coin})
+    log = collect_samples(TASK1, 12, path, setup="scripted", progress=False, setup_options={"script": _coin},
+                          resume=True)
+    on_file = read_log(path).attempts
+    assert log.next_index == len(on_file) and log.n_valid == sum(a.valid for a in on_file) == 12
+    assert log.n_success == sum(a.y for a in on_file if a.valid)
+    assert [a.index for a in log.attempts] == list(range(len(on_file)))
+
+
 def test_resume_compares_what_attempts_depend_on_not_notes_or_symmetries(tmp_path):
     """A symmetry or a note added to a task keeps its logs resumable; other limits do not."""
     import dataclasses

@@ -35,7 +35,6 @@ def run(args) -> int:
     except SamplingError as exc:
         print(f"taskpose sample: error: {exc}", file=sys.stderr)
         return 1
-    valid = [a.y for a in log.attempts if a.valid]
-    print(f"{args.out}: {len(valid)} valid samples ({sum(valid)} successes, "
-          f"{len(log.attempts) - len(valid)} invalid attempts)")
+    print(f"{args.out}: {log.n_valid} valid samples ({log.n_success} successes, "
+          f"{log.next_index - log.n_valid} invalid attempts)")
     return 0

@@ -169,25 +169,32 @@ def read_log(path) -> LogContents:
 
 
 class SampleLog:
-    """An open log; ``append(attempt)`` writes one durable row. Use as a context manager."""
+    """An open log; ``append(attempt)`` writes one durable row. Use as a context manager.
+
+    Only counts stay in memory (a run of 10^6 attempts would otherwise hold
+    them all); ``attempts`` reads them back from the file.
+    """
 
     def __init__(self, path, meta: dict, attempts: list):
         self.path = Path(path)
         self.meta = dict(meta)
-        self.attempts = list(attempts)
-        self.n_valid = sum(a.valid for a in self.attempts)
+        self.next_index = len(attempts)
+        self.n_valid = sum(a.valid for a in attempts)
+        self.n_success = sum(int(a.valid and a.y) for a in attempts)
         self._fh = open(self.path, "a", encoding="utf-8", newline="\n")
 
     @property
-    def next_index(self) -> int:
-        return len(self.attempts)
+    def attempts(self) -> list:
+        """Every attempt written so far, read from the file (rows are flushed as they are appended)."""
+        return read_log(self.path).attempts
 
     def append(self, attempt: Attempt) -> None:
         if attempt.index != self.next_index:
             raise ValueError(f"attempt {attempt.index} written out of order (next is {self.next_index})")
         append_durably(self._fh, format_row(attempt))
-        self.attempts.append(attempt)
+        self.next_index += 1
         self.n_valid += attempt.valid
+        self.n_success += int(attempt.valid and attempt.y)
 
     def close(self) -> None:
         if not self._fh.closed:

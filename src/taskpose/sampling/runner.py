@@ -184,7 +184,7 @@ def collect_samples(task, n: int, out, *, seed: int = 0, setup: str = "sim", set
 
     Returns
     -------
-    SampleLog, closed; ``.attempts`` holds every attempt of the log.
+    SampleLog, closed: its counts, and ``.attempts`` reads every attempt back from the log.
     """
     task = task if isinstance(task, Task) else load_task(task)
     if int(n) < 1:
@@ -215,7 +215,6 @@ def collect_samples(task, n: int, out, *, seed: int = 0, setup: str = "sim", set
             if progress else None
         pending: dict[int, Attempt] = {}
         start, done_here, invalid_run = time.perf_counter(), 0, 0
-        n_success = sum(a.y for a in log.attempts if a.valid)
 
         def remaining() -> int:
             # attempts still needed at the valid rate seen so far (those finished early excluded)
@@ -231,11 +230,10 @@ def collect_samples(task, n: int, out, *, seed: int = 0, setup: str = "sim", set
                     log.append(a)
                     done_here += 1
                     invalid_run = 0 if a.valid else invalid_run + 1
-                    n_success += a.valid and a.y
                     if bar is not None:
                         if a.valid:
                             bar.update(1)
-                        rate = n_success / max(log.n_valid, 1)
+                        rate = log.n_success / max(log.n_valid, 1)
                         bar.set_postfix_str(f"success {rate:.1%}, {done_here / (time.perf_counter() - start):.2f} "
                                             f"attempts/s, invalid {log.next_index - log.n_valid}", refresh=False)
                     if invalid_run >= MAX_CONSECUTIVE_INVALID:
