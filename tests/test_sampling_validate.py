@@ -106,5 +106,15 @@ def test_validate_command(tmp_path, capsys):
                  "--points", "3", "--setup", "scripted", "--workers", "1", "-o", str(out)]) == 0
     text = capsys.readouterr().out
     assert "MAE" in text and (out / "validation.png").exists() and (out / "validation.pdf").exists()
+    # the ess column is the model's own effective sample size at each grid point
+    import csv
+
+    from taskpose.success.diagnostics import effective_sample_size
+
+    rows = list(csv.DictReader(line for line in (out / "validation.csv").open() if not line.startswith("#")))
+    q = np.zeros((len(rows), 6))
+    q[np.arange(len(rows)), ["tx ty tz rx ry rz".split().index(r["axis"]) for r in rows]] = \
+        [float(r["value"]) for r in rows]
+    np.testing.assert_allclose([float(r["ess"]) for r in rows], effective_sample_size(model, q), rtol=1e-12)
     assert main(["validate", "--task", "task1", "--model", str(tmp_path / "none.npz"), "--setup", "scripted",
                  "-o", str(out)]) == 2

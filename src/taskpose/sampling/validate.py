@@ -77,7 +77,8 @@ class ValidationResult:
     Attributes
     ----------
     rows : list of dict, one per grid point (axis, value, trials, successes, rate,
-        ci_low, ci_high, p_model, inside, invalid)
+        ci_low, ci_high, p_model, inside, invalid, ess: Kish's effective number
+        of samples behind p_model, NaN for a model that is not a ``SuccessModel``)
     summary : dict, per axis MAE |rate − p| and share of points with p inside the
         interval, and the same over all points
     attempts : list of Attempt, every attempt run (valid and invalid), by index
@@ -165,6 +166,7 @@ def validate(task, model, *, trials: int = 10, points: int = 9, seed: int = 0, s
     for j, (k, v) in enumerate(targets):
         thetas[j, k] = v
     p = np.asarray(model.predict_proba(thetas), dtype=np.float64)
+    ess = _effective_samples(model, thetas)
     rows = []
     for j, (k, v) in enumerate(targets):
         n = valid_count[j]
@@ -175,13 +177,24 @@ def validate(task, model, *, trials: int = 10, points: int = 9, seed: int = 0, s
             rate = successes[j] / n
         rows.append({"axis": AXES[k], "value": v, "trials": n, "successes": successes[j], "rate": rate,
                      "ci_low": lo, "ci_high": hi, "p_model": float(p[j]),
-                     "inside": bool(lo <= p[j] <= hi), "invalid": invalid[j]})
+                     "inside": bool(lo <= p[j] <= hi), "invalid": invalid[j], "ess": float(ess[j])})
     attempts.sort(key=lambda a: a.index)
     return ValidationResult(rows=rows, summary=_summary([r for r in rows if r["trials"] > 0]), attempts=attempts,
                             T_marker_grasp=np.array(T).reshape(4, 4))
 
 
-ROW_FIELDS = ("axis", "value", "trials", "successes", "rate", "ci_low", "ci_high", "p_model", "inside", "invalid")
+def _effective_samples(model, thetas) -> np.ndarray:
+    """How many samples p_model rests on at each point: where it disagrees with the rates, few often do."""
+    from ..success import SuccessModel
+    from ..success.diagnostics import effective_sample_size
+
+    if isinstance(model, SuccessModel):
+        return np.asarray(effective_sample_size(model, thetas), dtype=np.float64)
+    return np.full(len(thetas), np.nan)
+
+
+ROW_FIELDS = ("axis", "value", "trials", "successes", "rate", "ci_low", "ci_high", "p_model", "inside", "invalid",
+              "ess")
 
 
 def write_validation(result: ValidationResult, out_dir, task: Task, model=None, *, setup_name="", setup_version="",
@@ -197,7 +210,7 @@ def write_validation(result: ValidationResult, out_dir, task: Task, model=None, 
     paths = {"csv": out / "validation.csv", "summary": out / "summary.json", "attempts": out / "attempts.csv",
              "png": out / "validation.png", "pdf": out / "validation.pdf"}
     with atomic_write(paths["csv"]) as fh:
-        fh.write(f"# task: {task.name}\n# task_sha256: {task.sha256}\n")
+        fh.write(f"# task: {task.name}\n# task_sha256: {task.sha256}\n# sampling_sha256: {task.sampling_sha256}\n")
         fh.write(",".join(ROW_FIELDS) + "\n")
         for r in result.rows:
             fh.write(",".join(repr(r[f]) if isinstance(r[f], float) else str(r[f]) for f in ROW_FIELDS) + "\n")
