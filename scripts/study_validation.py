@@ -12,7 +12,7 @@ Shapes (u = θ / limit per axis):
 - ``ellipsoid``: p = σ((‖u / w‖ − 1) / s), displacements that add up (pins in holes);
 - ``few-axes``: as ellipsoid over 2-3 axes, the others tolerant up to their limit.
 
-Usage: python scripts/study_validation.py [--n 3300 10000] [--seeds 2]
+Usage: python scripts/study_validation.py [--n 3300 10000] [--seeds 2] [--design centred]
 """
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ import argparse
 
 import numpy as np
 
+from taskpose.sampling.procedure import DESIGNS, sample_displacement
 from taskpose.sampling.validate import clopper_pearson
 from taskpose.success import SuccessModel
 
@@ -30,6 +31,9 @@ SHAPES = {
     "ellipsoid, all axes at 1.0": ("ellipsoid", [1.0] * 6, 0.15),
     "few-axes (ty, tz, rz)": ("ellipsoid", [3.0, 0.6, 0.8, 3.0, 3.0, 0.6], 0.1),
     "few-axes (ty, rz)": ("ellipsoid", [3.0, 0.45, 3.0, 3.0, 3.0, 0.45], 0.1),
+    # the tasks' own constraints, p(0) ~ 1 and p < 0.05 at every single-axis limit, with soft edges
+    "ellipsoid, all axes at 0.75, soft": ("ellipsoid", [0.75] * 6, 0.1),
+    "product, all axes at 0.6, soft": ("product", [0.6] * 6, 0.1),
 }
 
 
@@ -45,10 +49,10 @@ def success(kind, w, s):
     return p
 
 
-def study(p, n, seed, trials=30, points=9):
+def study(p, n, seed, trials=30, points=9, design="uniform"):
     rng = np.random.default_rng(seed)
     limits = np.tile([-1.0, 1.0], (6, 1))
-    u = rng.uniform(-1, 1, (n, 6))
+    u = np.array([sample_displacement(limits, rng, design) for _ in range(n)])
     y = (rng.random(n) < p(u)).astype(np.int8)
     model = SuccessModel(limits=limits).fit(u, y)
     grid = np.linspace(-1, 1, points)
@@ -68,11 +72,13 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, nargs="+", default=[3300])
     ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--design", default="uniform", choices=DESIGNS, help="the samples' design (as taskpose sample)")
     args = ap.parse_args()
     print(f"{'shape':36s} {'N':>6s} {'success':>8s} {'p(0)':>5s} {'max MAE':>8s} {'inside':>7s}")
     for name, (kind, w, s) in SHAPES.items():
         for n in args.n:
-            rows = np.array([study(success(kind, w, s), n, seed) for seed in range(args.seeds)])
+            rows = np.array([study(success(kind, w, s), n, seed, design=args.design)
+                             for seed in range(args.seeds)])
             m = rows.mean(axis=0)
             print(f"{name:36s} {n:6d} {m[0]:8.3f} {m[1]:5.2f} {m[2]:8.3f} {m[3]:7.2f}", flush=True)
     print("goal of issue 3: max MAE <= 0.1 and inside >= 0.90")
