@@ -16,7 +16,6 @@ if not _os.environ.get("DISPLAY"):
     _os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 
-
 def _full_width_vectors():
     """Let numba's LLVM fill 512-bit registers on AVX-512 CPUs.
 

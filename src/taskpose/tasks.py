@@ -56,6 +56,11 @@ def check_limits(limits, source="limits") -> np.ndarray:
 NOT_SAMPLED = ("description", "symmetries", "model", "notes")
 
 
+def _content_hash(doc: dict) -> str:
+    """SHA-256 of a JSON document's content, not of its formatting."""
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+
 @dataclass(frozen=True)
 class Task:
     """A programmed task of a robot cell.
@@ -115,8 +120,7 @@ class Task:
     @property
     def sha256(self) -> str:
         """Hash of the task's content (not of its file's formatting)."""
-        blob = json.dumps(self.to_json(), sort_keys=True).encode()
-        return hashlib.sha256(blob).hexdigest()
+        return _content_hash(self.to_json())
 
     @property
     def sampling_sha256(self) -> str:
@@ -125,8 +129,7 @@ class Task:
         A sample log records it and ``--resume`` compares it, so adding a
         symmetry, a note or a fitted model to a task keeps its logs resumable.
         """
-        doc = {k: v for k, v in self.to_json().items() if k not in NOT_SAMPLED}
-        return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+        return _content_hash({k: v for k, v in self.to_json().items() if k not in NOT_SAMPLED})
 
     def model_path(self) -> Path | None:
         """Absolute path of the fitted model, when the task names one."""
