@@ -44,6 +44,13 @@ def print_outcome(doc, out) -> None:
               + (f" {bad}" if bad else "") + f"; matched {m['matched']}, missing {m['missing']}, "
               f"duplicates {m['duplicates']}, extras {m['extras']}, other objects {m['other_objects']}, "
               f"absent images {m['absent_images']}", file=sys.stderr)
+    for task, c in sorted((doc.get("controlled") or {}).items()):
+        inside = (c.get("all") or {}).get("inside_share")
+        if c.get("max_mae") is not None:
+            print(f"{task} model against {c['file']}: largest per-axis mean |p - rate| {c['max_mae']:.2f}"
+                  + ("" if inside is None else f", p inside the 95% interval at {inside:.0%} of the points")
+                  + ("" if c.get("goal_met") is None else f" (validation goal {'met' if c['goal_met'] else 'not met'})"),
+                  file=sys.stderr)
     for note in doc.get("log", []):
         print(f"note: {note}", file=sys.stderr)
     for task, err in doc.get("model_errors", {}).items():

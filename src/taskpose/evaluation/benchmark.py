@@ -5,7 +5,8 @@
     scores.csv      one row per targeted ground-truth instance and method
     summary.csv     aggregates per method, task and setting (with 95% intervals)
     summary.json    the same, with the dataset and task facts, the results files'
-                    defects and matching counts, versions and parameters
+                    defects and matching counts, each task model against its
+                    controlled experiments (Fig. 1), versions and parameters
     defects.csv     every rejected results row, with its reason
     table.md, table.tex, table.txt   the paper's Table comparison1
     figures/*.png, *.pdf
@@ -151,6 +152,44 @@ def _unique_names(results):
     return out
 
 
+def _controlled_experiments(ctx, given, log) -> dict:
+    """Task name -> controlled experiment (CSV path) to hold its model against: the one given for
+    the task, else the dataset's own (``tasks/<task>_validation.csv``) when it fits the task."""
+    from .controlled import dataset_controlled, file_sampling_sha256
+
+    out = {}
+    for name, task in sorted(ctx.tasks().items()):
+        if name in (given or {}):
+            path = Path(given[name])
+            recorded = file_sampling_sha256(path) if path.is_file() else None
+            if recorded is not None and recorded != task.sampling_sha256:
+                log.append(f"controlled experiment {path.name} was measured on another version of {name}")
+            out[name] = path
+            continue
+        path, why = dataset_controlled(ctx.dataset, task)
+        if why:
+            log.append(why)
+        if path is not None:
+            out[name] = path
+    return out
+
+
+def _agreements(ctx, controlled, log) -> dict:
+    """Per task: its model against its controlled experiment (``controlled.agreement``)."""
+    from .controlled import agreement
+
+    out = {}
+    for name, path in controlled.items():
+        model = ctx.model(name)
+        if model is None:
+            continue
+        try:
+            out[name] = {"file": Path(path).name, **agreement(path, model)}
+        except Exception as exc:  # a bad file is reported, never fatal
+            log.append(f"controlled experiment of {name}: {type(exc).__name__}: {exc}")
+    return out
+
+
 def _draw_figures(out, rows, ctx, controlled, log):
     """Every figure the data allows; a figure that fails is logged, not fatal."""
     fig_dir = out / "figures"
@@ -215,7 +254,8 @@ def evaluate(dataset, results, out, *, models=None, targets=None, n_boot=1000, s
     figures : draw the figures
     model_points, max_points : the model points of ADC (see ``EvaluationContext``)
     obj_id : object of matrix files whose names give none
-    controlled : dict task -> path of a controlled per-axis experiment CSV (Fig. 1)
+    controlled : dict task -> path of a controlled per-axis experiment CSV (Fig. 1); a task
+        without one uses the dataset's ``tasks/<task>_validation.csv`` when it fits the task
 
     Returns
     -------
@@ -269,6 +309,7 @@ def evaluate(dataset, results, out, *, models=None, targets=None, n_boot=1000, s
         fh.write(tables.latex_table(aggregates, heading))
     with atomic_write(out / "table.txt") as fh:
         fh.write(tables.terminal_table(aggregates, heading))
+    controlled = _controlled_experiments(ctx, controlled, log)
     written = _draw_figures(out, rows, ctx, controlled, log) if figures else []
     doc = {"format": "taskpose-evaluation", "version": SUMMARY_VERSION,
            "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
@@ -276,7 +317,8 @@ def evaluate(dataset, results, out, *, models=None, targets=None, n_boot=1000, s
                           "max_points": max_points, "settings": list(SETTINGS), "p_success": 0.9,
                           "best_fraction": 0.25, "matching_error": "ADC"},
            "versions": versions(), "dataset": dataset_facts(dataset, targets), "tasks": tfacts,
-           "results": files, "aggregates": aggregates, "figures": written,
+           "results": files, "aggregates": aggregates, "controlled": _agreements(ctx, controlled, log),
+           "figures": written,
            "model_errors": dict(ctx.model_errors), "log": log}
     doc = jsonable(doc)
     with atomic_write(out / "summary.json") as fh:

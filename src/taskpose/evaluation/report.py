@@ -141,6 +141,37 @@ def _results_table(doc, defects):
     return "\n".join(out)
 
 
+def _controlled_table(doc):
+    """Each task model against its controlled experiments: the validation of paper Fig. 1."""
+    from .controlled import GOAL_INSIDE, GOAL_MAE
+
+    ctl = doc.get("controlled") or {}
+    if not ctl:
+        return ("<p>No controlled experiments were given or found (a dataset's "
+                "<code>tasks/&lt;task&gt;_validation.csv</code>, written by <code>taskpose validate</code>).</p>")
+    axes = ("tx", "ty", "tz", "rx", "ry", "rz")
+    head = (["task", "file", "trials per point"] + [f"{a} MAE" for a in axes]
+            + ["max MAE", "p inside 95% CI", "goal met"])
+    out = [f"<p>The measured success rate at grid points along each axis (other axes at 0) beside the task "
+           f"model's p there. Goal of a validated model: mean |p − rate| &le; {GOAL_MAE:g} on every axis and p "
+           f"inside the rate's 95% Clopper-Pearson interval at {GOAL_INSIDE:.0%} of the points or more. The "
+           f"figures <code>model_slices_*</code> draw both.</p>",
+           "<table><tr>" + "".join(f"<th>{escape(h)}</th>" for h in head) + "</tr>"]
+    for task, a in sorted(ctl.items()):
+        ax = a.get("axes", {})
+        trials = sorted({v.get("trials") for v in ax.values()})
+        inside = (a.get("all") or {}).get("inside_share")
+        goal = a.get("goal_met")
+        cells = ([escape(str(task)), escape(str(a.get("file"))), _fmt(trials[0] if len(trials) == 1 else trials)]
+                 + [f"{ax[k]['mae']:.2f}" if k in ax else "–" for k in axes]
+                 + [f"{a['max_mae']:.2f}" if a.get("max_mae") is not None else "–", "–" if inside is None else f"{inside:.0%}",
+                    "–" if goal is None else ("yes" if goal else "<span class='warn'>no</span>")])
+        out.append("<tr>" + "".join(f"<td class='l'>{c}</td>" if i < 2 else f"<td>{c}</td>"
+                                    for i, c in enumerate(cells)) + "</tr>")
+    out.append("</table>")
+    return "\n".join(out)
+
+
 def _figures(folder, doc):
     out, missing = [], []
     for rel in doc.get("figures", []):
@@ -217,6 +248,8 @@ instances.</p>
 <div id="paper-table">{_paper_table(doc)}</div>
 <h2>Aggregates with bootstrap 95% intervals</h2>
 {_aggregate_table(doc)}
+<h2>Task models against controlled experiments</h2>
+{_controlled_table(doc)}
 <h2>Figures</h2>
 {_figures(folder, doc)}
 <h2>Results files</h2>
