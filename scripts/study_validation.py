@@ -12,6 +12,13 @@ Shapes (u = θ / limit per axis):
 - ``ellipsoid``: p = σ((‖u / w‖ − 1) / s), displacements that add up (pins in holes);
 - ``few-axes``: as ellipsoid over 2-3 axes, the others tolerant up to their limit.
 
+Why the edges must be steep: take the product shape with one logistic edge
+per axis, p = Π σ((w − |u_i|) / s). 100 successes in 100 attempts at θ = 0 are
+likely only if p(0) >= 0.99, so σ(w / s)^6 >= 0.99 and w / s >= 6.4; success
+below 5 % at a single-axis limit needs σ((w − 1) / s) < 0.05, so (1 − w) / s
+>= 2.95. Together 1 / s >= 9.3: every edge is at most 0.11 half-widths soft,
+as steep as issue 3 requires of the tasks.
+
 Usage: python scripts/study_validation.py [--n 3300 10000] [--seeds 2] [--design centred]
 """
 from __future__ import annotations

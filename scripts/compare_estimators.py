@@ -1,0 +1,152 @@
+"""Can any estimator match the shipped controlled experiments from the shipped samples?
+
+Issue 3's validation goal asks a model fitted on 3,300 samples to stay within
+0.1 of the measured success rate (mean over each axis's grid points) and
+inside its 95% interval at 90% of the points. The paper's Nadaraya-Watson
+estimate misses it on every simulated task. This script asks whether that is
+the estimator's fault or the data's: it fits general-purpose classifiers on
+the same samples and scores them against the same measured rates
+(``<task>_validation.csv``, 30 trials per point). If none of them reaches the
+goal either, 3,300 samples do not pin down the single-axis behaviour that the
+controlled experiments measure.
+
+Inputs are scaled to [-1, 1] per axis by the task's limits. The classifiers
+are scikit-learn's, with settings chosen once, not tuned on the validation:
+gradient-boosted trees, a random forest, a multilayer perceptron (mean of three
+seeds), a Gaussian-process classifier with one length scale per axis (on 1,500
+of the samples, for time), logistic regression on degree-4 polynomials, and an
+additive logistic model on per-axis splines (regularisation by 5-fold CV).
+
+On the shipped samples none of them reaches the goal either. The best per task
+were: task1 MLP, max MAE 0.20 with 78 % inside; task2 MLP, 0.22 / 82 %; task3
+boosted trees, 0.19 / 84 %; task4 MLP, 0.16 / 89 %. The paper's estimate gave
+0.42, 0.24, 0.35 and 0.25. Task 4 with 10,000 samples: the MLP 0.18 / 88 %.
+
+Usage (needs ``pip install -e .[study]``; about 5 minutes on 2 cores):
+    python scripts/compare_estimators.py [--tasks task1 task4] [--samples task4=big.csv] [--only boost MLP]
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import warnings
+
+import numpy as np
+
+from taskpose.dataset.build import default_task_models_dir
+from taskpose.samples import read_samples
+from taskpose.success import SuccessModel
+from taskpose.tasks import load_task
+
+AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
+
+
+def read_validation(path):
+    """Grid points (M, 6), their axis (M,), measured rate and 95% interval (M,) of a validation CSV."""
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))
+    axis = np.array([AXES.index(r["axis"]) for r in rows])
+    theta = np.zeros((len(rows), 6))
+    theta[np.arange(len(rows)), axis] = [float(r["value"]) for r in rows]
+    rate, lo, hi = (np.array([float(r[k]) for r in rows]) for k in ("rate", "ci_low", "ci_high"))
+    return theta, axis, rate, lo, hi
+
+
+def score(p, axis, rate, lo, hi):
+    """Largest per-axis mean |p - rate|, the share of points with p inside the interval, per-axis MAE."""
+    mae = np.array([np.mean(np.abs(p[axis == a] - rate[axis == a])) for a in range(6)])
+    return mae.max(), float(np.mean((p >= lo) & (p <= hi))), mae
+
+
+def _hgb(u, y, q):
+    from sklearn.ensemble import HistGradientBoostingClassifier
+
+    return HistGradientBoostingClassifier(max_iter=300, learning_rate=0.05, random_state=0).fit(u, y) \
+        .predict_proba(q)[:, 1]
+
+
+def _forest(u, y, q):
+    from sklearn.ensemble import RandomForestClassifier
+
+    return RandomForestClassifier(500, min_samples_leaf=3, random_state=0, n_jobs=-1).fit(u, y).predict_proba(q)[:, 1]
+
+
+def _mlp(u, y, q):
+    from sklearn.neural_network import MLPClassifier
+
+    return np.mean([MLPClassifier((64, 64), alpha=1e-3, max_iter=2000, random_state=s).fit(u, y).predict_proba(q)[:, 1]
+                    for s in range(3)], axis=0)
+
+
+def _gp(u, y, q):
+    from sklearn.gaussian_process import GaussianProcessClassifier
+    from sklearn.gaussian_process.kernels import RBF
+
+    keep = np.random.default_rng(0).choice(len(y), min(len(y), 1500), replace=False)
+    gp = GaussianProcessClassifier(1.0 * RBF(np.full(6, 0.5)), random_state=0).fit(u[keep], y[keep])
+    return gp.predict_proba(q)[:, 1]
+
+
+def _poly(u, y, q):
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.preprocessing import PolynomialFeatures
+
+    f = PolynomialFeatures(4, include_bias=False).fit(u)
+    return LogisticRegression(C=10, max_iter=5000).fit(f.transform(u), y).predict_proba(f.transform(q))[:, 1]
+
+
+def _additive(u, y, q):
+    from sklearn.linear_model import LogisticRegressionCV
+    from sklearn.preprocessing import SplineTransformer
+
+    s = SplineTransformer(n_knots=12, degree=3).fit(np.vstack([u, -np.ones((1, 6)), np.ones((1, 6))]))
+    fit = LogisticRegressionCV(Cs=[0.3, 1, 3, 10, 30], cv=5, scoring="neg_log_loss", max_iter=5000)
+    return fit.fit(s.transform(u), y).predict_proba(s.transform(q))[:, 1]
+
+
+ESTIMATORS = {
+    "gradient-boosted trees": _hgb,
+    "random forest": _forest,
+    "MLP 64-64 (3 seeds)": _mlp,
+    "GP classifier (ARD, 1,500)": _gp,
+    "logistic, degree-4 poly": _poly,
+    "additive logistic, splines": _additive,
+}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--tasks", nargs="+", default=["task1", "task2", "task3", "task4"])
+    ap.add_argument("--samples", nargs="*", default=[], metavar="TASK=CSV",
+                    help="fit on this sample log instead of the shipped one (the paper's model is then refitted)")
+    ap.add_argument("--only", nargs="*", default=[], help="estimators whose names contain one of these words")
+    args = ap.parse_args()
+    warnings.filterwarnings("ignore")   # convergence chatter of the classifiers
+    override = dict(item.split("=", 1) for item in args.samples)
+    shipped = default_task_models_dir()
+    print(f"{'task':6s} {'estimator':28s} {'N':>6s} {'max MAE':>8s} {'inside':>7s}  per-axis MAE "
+          + " ".join(f"{a:>4s}" for a in AXES))
+    for name in args.tasks:
+        task = load_task(name)
+        lim = np.asarray(task.limits, dtype=np.float64)
+        samples = read_samples(override.get(name, shipped / f"{name}_samples.csv"))
+        theta, y = np.asarray(samples.theta), np.asarray(samples.y)
+        q, axis, rate, lo, hi = read_validation(shipped / f"{name}_validation.csv")
+        if name in override:
+            paper = SuccessModel(limits=lim).fit(theta, y)
+        else:
+            paper = SuccessModel.load(shipped / f"{name}.npz")
+        scale = lambda t: (2.0 * t - lim.sum(axis=1)) / (lim[:, 1] - lim[:, 0])  # noqa: E731
+        fits = {"paper: Nadaraya-Watson": paper.predict_proba(q)}
+        for label, fn in ESTIMATORS.items():
+            if not args.only or any(w in label for w in args.only):
+                fits[label] = fn(scale(theta), y, scale(q))
+        for label, p in fits.items():
+            worst, inside, mae = score(np.asarray(p), axis, rate, lo, hi)
+            print(f"{name:6s} {label:28s} {len(y):6d} {worst:8.3f} {inside:7.2f}  {'':12s} "
+                  + " ".join(f"{m:4.2f}" for m in mae), flush=True)
+    print("goal of issue 3: max MAE <= 0.1 and inside >= 0.90")
+
+
+if __name__ == "__main__":
+    main()
