@@ -19,7 +19,11 @@ below 5 % at a single-axis limit needs σ((w − 1) / s) < 0.05, so (1 − w) / 
 >= 2.95. Together 1 / s >= 9.3: every edge is at most 0.11 half-widths soft,
 as steep as issue 3 requires of the tasks.
 
-Usage: python scripts/study_validation.py [--n 3300 10000] [--seeds 2] [--design centred]
+With ``--admissible`` the study sweeps every product and ellipsoid shape that
+meets those constraints (widths 0.4-0.9, s = 0.05 and 0.1). With the centred
+design at N = 3,300 none meets the goal: max MAE 0.12-0.33, 56-81 % inside.
+
+Usage: python scripts/study_validation.py [--n 3300 10000] [--seeds 2] [--design centred] [--admissible]
 """
 from __future__ import annotations
 
@@ -75,14 +79,32 @@ def study(p, n, seed, trials=30, points=9, design="uniform"):
     return y.mean(), model.predict_proba(np.zeros((1, 6)))[0], max(mae), np.mean(inside)
 
 
+def admissible_shapes(widths=(0.4, 0.55, 0.7, 0.8, 0.9), softness=(0.05, 0.1)):
+    """Every product and ellipsoid shape of these widths and softnesses that meets the tasks'
+    constraints: p(0) >= 0.99 (100 of 100 at the canonical grasp) and p < 0.05 at each single-axis limit."""
+    shapes = {}
+    for kind in ("product", "ellipsoid"):
+        for s in softness:
+            for w in widths:
+                p = success(kind, [w] * 6, s)
+                at_limit = np.zeros((1, 6))
+                at_limit[0, 0] = 1.0
+                if p(np.zeros((1, 6)))[0] >= 0.99 and p(at_limit)[0] < 0.05:
+                    shapes[f"{kind}, all axes at {w:g}, s = {s:g}"] = (kind, [w] * 6, s)
+    return shapes
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, nargs="+", default=[3300])
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--design", default="uniform", choices=DESIGNS, help="the samples' design (as taskpose sample)")
+    ap.add_argument("--admissible", action="store_true",
+                    help="instead of the named shapes, sweep every admissible product and ellipsoid shape")
     args = ap.parse_args()
+    shapes = admissible_shapes() if args.admissible else SHAPES
     print(f"{'shape':36s} {'N':>6s} {'success':>8s} {'p(0)':>5s} {'max MAE':>8s} {'inside':>7s}")
-    for name, (kind, w, s) in SHAPES.items():
+    for name, (kind, w, s) in shapes.items():
         for n in args.n:
             rows = np.array([study(success(kind, w, s), n, seed, design=args.design)
                              for seed in range(args.seeds)])
