@@ -106,9 +106,11 @@ def test_validate_command(tmp_path, capsys):
                  "--points", "3", "--setup", "scripted", "--workers", "1", "-o", str(out)]) == 0
     text = capsys.readouterr().out
     assert "MAE" in text and (out / "validation.png").exists() and (out / "validation.pdf").exists()
-    summary = json.loads((out / "summary.json").read_text())["summary"]
+    written = json.loads((out / "summary.json").read_text())
+    summary = written["summary"]
     worst = max(v["mae"] for k, v in summary.items() if k != "all")
     met = worst <= 0.1 and summary["all"]["inside_share"] >= 0.9
+    assert written["goal"]["met"] == met and written["goal"]["max_mae"] == pytest.approx(worst)
     assert ("goal (MAE <= 0.1 on every axis, p inside at >= 90% of the points): "
             + ("met" if met else f"not met (largest axis MAE {worst:.3f})")) in text
     # the ess column is the model's own effective sample size at each grid point

@@ -47,13 +47,10 @@ def run(args) -> int:
     setup = _cached_setup(task, args.setup, ())
     paths = write_validation(result, args.out, task, model, setup_name=setup.name, setup_version=setup.version,
                              seed=args.seed)
-    from ..evaluation.controlled import GOAL_INSIDE, GOAL_MAE
-
     for axis, s in result.summary.items():
         print(f"{axis:>4}: points {s['points']:3d}  MAE {s['mae']:.3f}  p inside 95% CI {s['inside_share']:.0%}")
-    worst = max(s["mae"] for axis, s in result.summary.items() if axis != "all")
-    met = worst <= GOAL_MAE and result.summary["all"]["inside_share"] >= GOAL_INSIDE
-    print(f"validation goal (MAE <= {GOAL_MAE:g} on every axis, p inside at >= {GOAL_INSIDE:.0%} of the points): "
-          + ("met" if met else f"not met (largest axis MAE {worst:.3f})"))
+    g = result.goal
+    print(f"validation goal (MAE <= {g['goal_mae']:g} on every axis, p inside at >= {g['goal_inside']:.0%} of the "
+          "points): " + ("met" if g["met"] else f"not met (largest axis MAE {g['max_mae']:.3f})"))
     print(f"wrote {paths['csv']}, {paths['png']}, {paths['pdf']}")
     return 0

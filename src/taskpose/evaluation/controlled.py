@@ -4,9 +4,8 @@ A controlled experiment measures the task's success rate at grid points on
 each axis through the canonical grasp (``taskpose validate``). Its rates are
 facts of the task, not of a model, so any model of the same task can be held
 against them: the mean |p − rate| per axis, and the share of points where p
-lies inside the rate's 95 % Clopper-Pearson interval. Issue 3 states the goal
-a validated model should meet: mean |p − rate| <= 0.1 on every axis, p inside
-the interval at 90 % of the points or more.
+lies inside the rate's 95 % Clopper-Pearson interval, judged against the goal
+of a validated model (``taskpose.sampling.validate.goal_verdict``).
 """
 from __future__ import annotations
 
@@ -14,15 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..sampling.validate import clopper_pearson, goal_verdict
 from ..tasks import AXES
 from .figures import read_controlled
 
-__all__ = ["GOAL_MAE", "GOAL_INSIDE", "agreement", "dataset_controlled", "file_sampling_sha256"]
+__all__ = ["agreement", "dataset_controlled", "file_sampling_sha256"]
 
-#: The validation goal: largest per-axis mean |p − rate| ...
-GOAL_MAE = 0.1
-#: ... and smallest share of points with p inside the 95 % interval.
-GOAL_INSIDE = 0.9
 
 
 def file_sampling_sha256(path) -> str | None:
@@ -72,8 +68,6 @@ def agreement(controlled, model, confidence: float = 0.95) -> dict:
      "max_mae", "goal_met"}; ``inside_share`` (and ``goal_met``) is None where
     the file gives rates without trial counts.
     """
-    from ..sampling.validate import clopper_pearson
-
     if not isinstance(controlled, dict):
         controlled = read_controlled(controlled)
     axes, err, inside = {}, [], []
@@ -101,5 +95,5 @@ def agreement(controlled, model, confidence: float = 0.95) -> dict:
     overall = {"points": len(err), "mae": float(np.mean(err)),
                "inside_share": float(np.mean(inside)) if complete else None}
     max_mae = max(a["mae"] for a in axes.values())
-    goal = (max_mae <= GOAL_MAE and overall["inside_share"] >= GOAL_INSIDE) if complete else None
+    goal = goal_verdict([a["mae"] for a in axes.values()], overall["inside_share"])["met"] if complete else None
     return {"axes": axes, "all": overall, "max_mae": max_mae, "goal_met": goal}

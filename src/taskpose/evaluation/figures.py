@@ -242,7 +242,8 @@ def fig_model_slices(model, task, stem, controlled=None, n=201, title=None):
     task : Task (its ``limits`` set the range of each slice)
     stem : output path without extension
     controlled : dict from ``read_controlled`` (or a path to read), optional:
-        the measured success rate, drawn in yellow beside the model's curve
+        the measured success rate, drawn in yellow beside the model's curve (with its 95%
+        interval when the file counts trials)
     """
     if controlled is not None and not isinstance(controlled, dict):
         controlled = read_controlled(controlled)
@@ -259,8 +260,15 @@ def fig_model_slices(model, task, stem, controlled=None, n=201, title=None):
         scale, unit = (1000.0, "mm") if k < 3 else (np.degrees(1.0), "deg")
         ax.plot(v * scale, p, color=AXIS_COLORS[k % 3], label="model")
         if controlled and axis in controlled:
-            cv, rate, _ = controlled[axis]
-            ax.plot(np.asarray(cv) * scale, rate, "o-", color="gold", ms=4, label="measured")
+            cv, rate, trials = controlled[axis]
+            x = np.asarray(cv) * scale
+            ax.plot(x, rate, "o-", color="gold", ms=4, label="measured")
+            if np.all(trials >= 2):  # counted trials: the rate's 95% Clopper-Pearson interval
+                from ..sampling.validate import clopper_pearson
+
+                lo_ci, hi_ci = clopper_pearson(np.rint(rate * trials), trials)
+                ax.errorbar(x, rate, yerr=np.clip([rate - lo_ci, hi_ci - rate], 0, None), fmt="none",
+                            ecolor="goldenrod", capsize=2, lw=0.8)
         ax.axvspan(lo * scale, hi * scale, color="0.92", zorder=0)
         ax.set_ylim(-0.05, 1.05)
         ax.set_xlabel(f"{axis} ({unit})")

@@ -143,7 +143,7 @@ def _results_table(doc, defects):
 
 def _controlled_table(doc):
     """Each task model against its controlled experiments: the validation of paper Fig. 1."""
-    from .controlled import GOAL_INSIDE, GOAL_MAE
+    from ..sampling.validate import GOAL_INSIDE, GOAL_MAE
 
     ctl = doc.get("controlled") or {}
     if not ctl:

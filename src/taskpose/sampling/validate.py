@@ -23,7 +23,12 @@ from ..tasks import AXES, Task, load_task
 from .log import COLUMNS, format_row, run_metadata
 from .runner import Job, _cached_setup, _options_tuple, run_jobs, teach
 
-__all__ = ["clopper_pearson", "axis_grid", "ValidationResult", "validate", "write_validation", "plot_validation"]
+__all__ = ["GOAL_MAE", "GOAL_INSIDE", "clopper_pearson", "goal_verdict", "axis_grid", "ValidationResult", "validate", "write_validation", "plot_validation"]
+
+#: The goal of a validated model: mean |p − rate| at most this on every axis ...
+GOAL_MAE = 0.1
+#: ... and p inside the rate's 95 % interval at this share of the points or more.
+GOAL_INSIDE = 0.9
 
 #: Attempts at a point are re-run until ``trials`` are valid, at most this many rounds.
 MAX_ROUNDS = 5
@@ -57,6 +62,13 @@ def clopper_pearson(successes, trials, confidence: float = 0.95):
     return low, high
 
 
+def goal_verdict(per_axis_mae, inside_share) -> dict:
+    """The validation goal judged on the per-axis mean errors and the share of points inside."""
+    worst = float(max(per_axis_mae))
+    return {"max_mae": worst, "inside_share": float(inside_share), "goal_mae": GOAL_MAE, "goal_inside": GOAL_INSIDE,
+            "met": bool(worst <= GOAL_MAE and inside_share >= GOAL_INSIDE)}
+
+
 def axis_grid(limits, points: int) -> list[np.ndarray]:
     """Per axis, ``points`` values evenly through [low, high], with 0 (the canonical grasp) added.
 
@@ -83,12 +95,18 @@ class ValidationResult:
         interval, and the same over all points
     attempts : list of Attempt, every attempt run (valid and invalid), by index
     T_marker_grasp : (4, 4) float, the taught marker-to-grasp offset used
+    goal : dict, ``goal_verdict`` of the summary
     """
 
     rows: list
     summary: dict
     attempts: list
     T_marker_grasp: np.ndarray
+
+    @property
+    def goal(self) -> dict:
+        return goal_verdict([s["mae"] for axis, s in self.summary.items() if axis != "all"],
+                            self.summary["all"]["inside_share"])
 
 
 def _summary(rows) -> dict:
@@ -215,7 +233,7 @@ def write_validation(result: ValidationResult, out_dir, task: Task, model=None, 
         for r in result.rows:
             fh.write(",".join(repr(r[f]) if isinstance(r[f], float) else str(r[f]) for f in ROW_FIELDS) + "\n")
     with atomic_write(paths["summary"]) as fh:
-        json.dump({"task": task.name, "summary": result.summary}, fh, indent=2)
+        json.dump({"task": task.name, "summary": result.summary, "goal": result.goal}, fh, indent=2)
         fh.write("\n")
     meta = run_metadata(task, setup_name, setup_version, seed, result.T_marker_grasp)
     with atomic_write(paths["attempts"]) as fh:  # a finished run: one atomic write, same format as a log
