@@ -49,6 +49,25 @@ def test_evaluate_and_report_commands(tmp_path, fake_env, capsys):
     assert "<script>" not in html and "&lt;script&gt;x" in html
 
 
+def test_evaluate_holds_models_against_given_controlled_experiments(tmp_path, fake_env, capsys):
+    ds, csv_path = fake_env
+    ctl = tmp_path / "ctl.csv"
+    ctl.write_text("axis,value,successes,trials\ntx,0.0,10,10\ntx,0.004,2,10\n")
+    out = tmp_path / "out"
+    assert main(["evaluate", "--dataset", str(tmp_path), "--results", str(csv_path), "-o", str(out),
+                 "--n-boot", "20", "--no-figures", "--controlled", f"task1={ctl}", "--controlled",
+                 f"task9={ctl}"]) == 0
+    doc = json.loads((out / "summary.json").read_text())
+    model = models()["task1"]
+    theta = np.zeros((2, 6))
+    theta[1, 0] = 0.004
+    expected = np.mean(np.abs(model.predict_proba(theta) - [1.0, 0.2]))
+    assert doc["controlled"]["task1"]["axes"]["tx"]["mae"] == pytest.approx(expected)
+    assert set(doc["controlled"]) == {"task1"}
+    assert any("task9, which is not a task of the dataset" in n for n in doc["log"])
+    assert "task1 model against ctl.csv" in capsys.readouterr().err
+
+
 def test_report_of_a_folder_without_summary_is_a_clean_error(tmp_path, capsys):
     assert main(["report", str(tmp_path), "-o", str(tmp_path / "r.html")]) == 2
     assert "summary.json" in capsys.readouterr().err

@@ -67,3 +67,11 @@ def test_dataset_controlled_checks_the_sampling_hash(tmp_path):
     assert found is None and "another version of task1" in why and "task1_validation.csv" in why
     _write(path, [("tx", 0.0, 5, 10)], header="")      # no hash recorded: trusted by its name
     assert dataset_controlled(ds, task) == (path, None)
+
+
+def test_points_without_valid_trials_are_left_out(tmp_path):
+    # `taskpose validate` writes a point whose attempts were all invalid with 0 trials
+    path = _write(tmp_path / "v.csv", [("tx", 0.0, 15, 30), ("tx", 0.01, 0, 0), ("ry", 0.01, 0, 0)])
+    ctl = agreement(path, LinearP())
+    assert ctl["axes"]["tx"]["points"] == 1 and ctl["axes"]["tx"]["mae"] == pytest.approx(0.0)
+    assert "ry" not in ctl["axes"] and ctl["all"]["points"] == 1

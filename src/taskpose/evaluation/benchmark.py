@@ -158,7 +158,10 @@ def _controlled_experiments(ctx, given, log) -> dict:
     from .controlled import dataset_controlled, file_sampling_sha256
 
     out = {}
-    for name, task in sorted(ctx.tasks().items()):
+    tasks = ctx.tasks()
+    for name in sorted(set(given or {}) - set(tasks)):
+        log.append(f"controlled experiment given for {name}, which is not a task of the dataset: not used")
+    for name, task in sorted(tasks.items()):
         if name in (given or {}):
             path = Path(given[name])
             recorded = file_sampling_sha256(path) if path.is_file() else None

@@ -228,7 +228,9 @@ def read_controlled(path):
         cur[1] += n
     out = {}
     for axis, a in acc.items():
-        v = np.array(sorted(a))
+        v = np.array(sorted(x for x in a if a[x][1] > 0))  # a point with no valid trial measured nothing
+        if not v.size:
+            continue
         out[axis] = (v, np.array([a[x][0] / a[x][1] for x in v]), np.array([a[x][1] for x in v]))
     return out
 
