@@ -47,10 +47,10 @@ def print_outcome(doc, out) -> None:
     for task, c in sorted((doc.get("controlled") or {}).items()):
         inside = (c.get("all") or {}).get("inside_share")
         if c.get("max_mae") is not None:
+            verdict = "" if c.get("goal_met") is None else f" (validation goal {'met' if c['goal_met'] else 'not met'})"
             print(f"{task} model against {c['file']}: largest per-axis mean |p - rate| {c['max_mae']:.2f}"
                   + ("" if inside is None else f", p inside the 95% interval at {inside:.0%} of the points")
-                  + ("" if c.get("goal_met") is None else f" (validation goal {'met' if c['goal_met'] else 'not met'})"),
-                  file=sys.stderr)
+                  + verdict, file=sys.stderr)
     for note in doc.get("log", []):
         print(f"note: {note}", file=sys.stderr)
     for task, err in doc.get("model_errors", {}).items():

@@ -166,7 +166,8 @@ def _controlled_experiments(ctx, given, log) -> dict:
             path = Path(given[name])
             recorded = file_sampling_sha256(path) if path.is_file() else None
             if recorded is not None and recorded != task.sampling_sha256:
-                log.append(f"controlled experiment {path.name} was measured on another version of {name}")
+                log.append(f"controlled experiment {path.name} was measured on another version of {name}; "
+                           "used as given")
             out[name] = path
             continue
         path, why = dataset_controlled(ctx.dataset, task)

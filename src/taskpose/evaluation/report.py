@@ -164,7 +164,8 @@ def _controlled_table(doc):
         goal = a.get("goal_met")
         cells = ([escape(str(task)), escape(str(a.get("file"))), _fmt(trials[0] if len(trials) == 1 else trials)]
                  + [f"{ax[k]['mae']:.2f}" if k in ax else "–" for k in axes]
-                 + [f"{a['max_mae']:.2f}" if a.get("max_mae") is not None else "–", "–" if inside is None else f"{inside:.0%}",
+                 + [f"{a['max_mae']:.2f}" if a.get("max_mae") is not None else "–",
+                    "–" if inside is None else f"{inside:.0%}",
                     "–" if goal is None else ("yes" if goal else "<span class='warn'>no</span>")])
         out.append("<tr>" + "".join(f"<td class='l'>{c}</td>" if i < 2 else f"<td>{c}</td>"
                                     for i, c in enumerate(cells)) + "</tr>")

@@ -23,7 +23,8 @@ from ..tasks import AXES, Task, load_task
 from .log import COLUMNS, format_row, run_metadata
 from .runner import Job, _cached_setup, _options_tuple, run_jobs, teach
 
-__all__ = ["GOAL_MAE", "GOAL_INSIDE", "clopper_pearson", "goal_verdict", "axis_grid", "ValidationResult", "validate", "write_validation", "plot_validation"]
+__all__ = ["GOAL_MAE", "GOAL_INSIDE", "clopper_pearson", "goal_verdict", "axis_grid", "ValidationResult", "validate",
+           "write_validation", "plot_validation"]
 
 #: The goal of a validated model: mean |p − rate| at most this on every axis ...
 GOAL_MAE = 0.1
