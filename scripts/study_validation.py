@@ -23,9 +23,12 @@ With ``--admissible`` the study sweeps every product and ellipsoid shape that
 meets those constraints (widths 0.4-0.9, s = 0.05 and 0.1). With the centred
 design at N = 3,300 none meets the goal: max MAE 0.12-0.33, 56-81 % inside.
 At N = 10,000 and 30,000 (one seed) the errors fall to 0.08-0.19, but the
-share inside stays at 59-89 %, except for one shape at 10,000 (94 %).
+share inside stays at 59-89 %, except for one shape at 10,000 (94 %). With the
+paper's 10 trials per point (``--trials 10``) the intervals widen and 4 of the
+12 shapes have 90 % or more inside, but the MAE stays at 0.12-0.33.
 
 Usage: python scripts/study_validation.py [--n 3300 10000] [--seeds 2] [--design centred] [--admissible]
+       [--trials 10]
 """
 from __future__ import annotations
 
@@ -101,6 +104,7 @@ def main():
     ap.add_argument("--n", type=int, nargs="+", default=[3300])
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--design", default="uniform", choices=DESIGNS, help="the samples' design (as taskpose sample)")
+    ap.add_argument("--trials", type=int, default=30, help="attempts per grid point (the paper: 10)")
     ap.add_argument("--admissible", action="store_true",
                     help="instead of the named shapes, sweep every admissible product and ellipsoid shape")
     args = ap.parse_args()
@@ -108,7 +112,7 @@ def main():
     print(f"{'shape':36s} {'N':>6s} {'success':>8s} {'p(0)':>5s} {'max MAE':>8s} {'inside':>7s}")
     for name, (kind, w, s) in shapes.items():
         for n in args.n:
-            rows = np.array([study(success(kind, w, s), n, seed, design=args.design)
+            rows = np.array([study(success(kind, w, s), n, seed, trials=args.trials, design=args.design)
                              for seed in range(args.seeds)])
             m = rows.mean(axis=0)
             print(f"{name:36s} {n:6d} {m[0]:8.3f} {m[1]:5.2f} {m[2]:8.3f} {m[3]:7.2f}", flush=True)
