@@ -24,7 +24,7 @@ meets those constraints (widths 0.4-0.9, s = 0.05 and 0.1). With the centred
 design at N = 3,300 none meets the goal: max MAE 0.12-0.33, 56-81 % inside.
 At N = 10,000 and 30,000 (one seed) the errors fall to 0.08-0.19, but the
 share inside stays at 59-89 %, except for one shape at 10,000 (94 %). With the
-paper's 10 trials per point (``--trials 10``) the intervals widen and 4 of the
+paper's 10 trials per point (``--trials 10``) the intervals widen and 5 of the
 12 shapes have 90 % or more inside, but the MAE stays at 0.12-0.33.
 
 Usage: python scripts/study_validation.py [--n 3300 10000] [--seeds 2] [--design centred] [--admissible]
