@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.stats import binomtest
 
-from taskpose.evaluation.controlled import agreement, dataset_controlled, file_sampling_sha256
+from taskpose.evaluation.controlled import agreement, controlled_experiments, file_sampling_sha256
 from _evaluation_fakes import make_task
 
 
@@ -53,20 +53,25 @@ def test_rates_without_counts_have_no_interval(tmp_path):
     assert ctl["axes"]["tx"]["inside_share"] is None and ctl["goal_met"] is None
 
 
-def test_dataset_controlled_checks_the_sampling_hash(tmp_path):
+def test_controlled_experiments_check_the_sampling_hash(tmp_path):
     task = make_task("task1")
-    ds = SimpleNamespace(root=tmp_path)
-    assert dataset_controlled(ds, task) == (None, None)
+    ds, tasks = SimpleNamespace(root=tmp_path), {"task1": task}
+    assert controlled_experiments(ds, tasks) == ({}, [])
     (tmp_path / "tasks").mkdir()
     path = _write(tmp_path / "tasks" / "task1_validation.csv", [("tx", 0.0, 5, 10)],
                   header=f"# task: task1\n# sampling_sha256: {task.sampling_sha256}\n")
     assert file_sampling_sha256(path) == task.sampling_sha256
-    assert dataset_controlled(ds, task) == (path, None)
+    assert controlled_experiments(ds, tasks) == ({"task1": path}, [])
     _write(path, [("tx", 0.0, 5, 10)], header="# sampling_sha256: 0123456789abcdef\n")
-    found, why = dataset_controlled(ds, task)
-    assert found is None and "another version of task1" in why and "task1_validation.csv" in why
+    found, notes = controlled_experiments(ds, tasks)
+    assert found == {} and len(notes) == 1 and "another version of task1" in notes[0] and "not used" in notes[0]
+    # given explicitly: used as given, with a note; one given for an unknown task is reported
+    found, notes = controlled_experiments(ds, tasks, {"task1": path, "task7": path})
+    assert found == {"task1": path}
+    assert any("used as given" in n for n in notes) and any("task7, which is not a task" in n for n in notes)
     _write(path, [("tx", 0.0, 5, 10)], header="")      # no hash recorded: trusted by its name
-    assert dataset_controlled(ds, task) == (path, None)
+    assert controlled_experiments(ds, tasks) == ({"task1": path}, [])
+    assert controlled_experiments(SimpleNamespace(), tasks) == ({}, [])   # a dataset with no folder
 
 
 def test_points_without_valid_trials_are_left_out(tmp_path):

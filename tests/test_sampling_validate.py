@@ -125,3 +125,12 @@ def test_validate_command(tmp_path, capsys):
     np.testing.assert_allclose([float(r["ess"]) for r in rows], effective_sample_size(model, q), rtol=1e-12)
     assert main(["validate", "--task", "task1", "--model", str(tmp_path / "none.npz"), "--setup", "scripted",
                  "-o", str(out)]) == 2
+
+
+def test_goal_verdict_fails_an_axis_without_points():
+    from taskpose.sampling.validate import goal_verdict
+
+    assert goal_verdict([0.05, 0.08], 0.95)["met"] and not goal_verdict([0.05, 0.12], 0.95)["met"]
+    assert not goal_verdict([0.05, 0.08], 0.85)["met"]
+    for order in ([float("nan"), 0.05], [0.05, float("nan")]):   # whatever the order
+        assert not goal_verdict(order, 0.95)["met"]

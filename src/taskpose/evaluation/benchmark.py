@@ -152,32 +152,6 @@ def _unique_names(results):
     return out
 
 
-def _controlled_experiments(ctx, given, log) -> dict:
-    """Task name -> controlled experiment (CSV path) to hold its model against: the one given for
-    the task, else the dataset's own (``tasks/<task>_validation.csv``) when it fits the task."""
-    from .controlled import dataset_controlled, file_sampling_sha256
-
-    out = {}
-    tasks = ctx.tasks()
-    for name in sorted(set(given or {}) - set(tasks)):
-        log.append(f"controlled experiment given for {name}, which is not a task of the dataset: not used")
-    for name, task in sorted(tasks.items()):
-        if name in (given or {}):
-            path = Path(given[name])
-            recorded = file_sampling_sha256(path) if path.is_file() else None
-            if recorded is not None and recorded != task.sampling_sha256:
-                log.append(f"controlled experiment {path.name} was measured on another version of {name}; "
-                           "used as given")
-            out[name] = path
-            continue
-        path, why = dataset_controlled(ctx.dataset, task)
-        if why:
-            log.append(why)
-        if path is not None:
-            out[name] = path
-    return out
-
-
 def _agreements(ctx, controlled, log) -> dict:
     """Per task: its model against its controlled experiment (``controlled.agreement``)."""
     from .controlled import agreement
@@ -313,7 +287,10 @@ def evaluate(dataset, results, out, *, models=None, targets=None, n_boot=1000, s
         fh.write(tables.latex_table(aggregates, heading))
     with atomic_write(out / "table.txt") as fh:
         fh.write(tables.terminal_table(aggregates, heading))
-    controlled = _controlled_experiments(ctx, controlled, log)
+    from .controlled import controlled_experiments
+
+    controlled, notes = controlled_experiments(dataset, ctx.tasks(), controlled)
+    log.extend(notes)
     written = _draw_figures(out, rows, ctx, controlled, log) if figures else []
     doc = {"format": "taskpose-evaluation", "version": SUMMARY_VERSION,
            "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),

@@ -17,8 +17,7 @@ from ..sampling.validate import clopper_pearson, goal_verdict
 from ..tasks import AXES
 from .figures import read_controlled
 
-__all__ = ["agreement", "dataset_controlled", "file_sampling_sha256"]
-
+__all__ = ["agreement", "controlled_experiments", "file_sampling_sha256"]
 
 
 def file_sampling_sha256(path) -> str | None:
@@ -33,24 +32,51 @@ def file_sampling_sha256(path) -> str | None:
     return None
 
 
-def dataset_controlled(dataset, task) -> tuple[Path | None, str | None]:
-    """The controlled experiment shipped with ``task`` in the dataset (``tasks/<task>_validation.csv``).
-
-    Returns (path, None) when it exists and was run on the task as it is now
-    (same ``sampling_sha256``, or no hash recorded), (None, reason) when it was
-    run on other limits or physics, (None, None) when there is none.
-    """
-    root = getattr(dataset, "root", None)
-    if root is None:
-        return None, None
-    path = Path(root) / "tasks" / f"{task.name}_validation.csv"
-    if not path.is_file():
-        return None, None
+def _other_version(path, task) -> bool:
+    """The file records a sampling hash, and it is not the task's: measured on other limits or physics."""
     recorded = file_sampling_sha256(path)
-    if recorded is not None and recorded != task.sampling_sha256:
-        return None, (f"{path.name} was measured on another version of {task.name} (sampling_sha256 "
-                      f"{recorded[:12]}..., the task's is {task.sampling_sha256[:12]}...): not used")
-    return path, None
+    return recorded is not None and recorded != task.sampling_sha256
+
+
+def controlled_experiments(dataset, tasks, given=None) -> tuple[dict, list]:
+    """The controlled experiment to hold each task's model against, and notes on what was left out.
+
+    A task's experiment is the one ``given`` for it (used even if measured on another version of
+    the task, with a note), else the dataset's ``tasks/<task>_validation.csv`` when that was
+    measured on the task as it is now (same ``sampling_sha256``, or none recorded).
+
+    Parameters
+    ----------
+    dataset : object with ``root`` (a dataset folder), or None
+    tasks : dict name -> Task
+    given : dict name -> path, optional
+
+    Returns
+    -------
+    ({task name: Path}, [note, ...])
+    """
+    given = given or {}
+    found, notes = {}, []
+    for name in sorted(set(given) - set(tasks)):
+        notes.append(f"controlled experiment given for {name}, which is not a task of the dataset: not used")
+    root = getattr(dataset, "root", None)
+    for name, task in sorted(tasks.items()):
+        if name in given:
+            path = Path(given[name])
+            if path.is_file() and _other_version(path, task):
+                notes.append(f"controlled experiment {path.name} was measured on another version of {name}; "
+                             "used as given")
+            found[name] = path
+            continue
+        path = Path(root) / "tasks" / f"{name}_validation.csv" if root is not None else None
+        if path is None or not path.is_file():
+            continue
+        if _other_version(path, task):
+            notes.append(f"{path.name} was measured on another version of {name} (its sampling_sha256 is not the "
+                         "task's): not used")
+            continue
+        found[name] = path
+    return found, notes
 
 
 def agreement(controlled, model, confidence: float = 0.95) -> dict:

@@ -64,8 +64,10 @@ def clopper_pearson(successes, trials, confidence: float = 0.95):
 
 
 def goal_verdict(per_axis_mae, inside_share) -> dict:
-    """The validation goal judged on the per-axis mean errors and the share of points inside."""
-    worst = float(max(per_axis_mae))
+    """The validation goal judged on the per-axis mean errors and the share of points inside.
+
+    An axis without a measured point has a NaN error and fails the goal."""
+    worst = float(np.max(per_axis_mae))
     return {"max_mae": worst, "inside_share": float(inside_share), "goal_mae": GOAL_MAE, "goal_inside": GOAL_INSIDE,
             "met": bool(worst <= GOAL_MAE and inside_share >= GOAL_INSIDE)}
 
