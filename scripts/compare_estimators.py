@@ -28,80 +28,81 @@ Usage (needs ``pip install -e .[study]``; about 5 minutes on 2 cores):
 from __future__ import annotations
 
 import argparse
-import csv
 import warnings
 
 import numpy as np
 
 from taskpose.dataset.build import default_task_models_dir
+from taskpose.evaluation.controlled import agreement
 from taskpose.samples import read_samples
 from taskpose.success import SuccessModel
-from taskpose.tasks import load_task
+from taskpose.tasks import AXES, load_task
 
-AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
-
-
-def read_validation(path):
-    """Grid points (M, 6), their axis (M,), measured rate and 95% interval (M,) of a validation CSV."""
-    with open(path, newline="") as fh:
-        rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))
-    axis = np.array([AXES.index(r["axis"]) for r in rows])
-    theta = np.zeros((len(rows), 6))
-    theta[np.arange(len(rows)), axis] = [float(r["value"]) for r in rows]
-    rate, lo, hi = (np.array([float(r[k]) for r in rows]) for k in ("rate", "ci_low", "ci_high"))
-    return theta, axis, rate, lo, hi
+# Each estimator fits on scaled samples (u, y) and returns p as a function of scaled poses.
 
 
-def score(p, axis, rate, lo, hi):
-    """Largest per-axis mean |p - rate|, the share of points with p inside the interval, per-axis MAE."""
-    mae = np.array([np.mean(np.abs(p[axis == a] - rate[axis == a])) for a in range(6)])
-    return mae.max(), float(np.mean((p >= lo) & (p <= hi))), mae
-
-
-def _hgb(u, y, q):
+def _hgb(u, y):
     from sklearn.ensemble import HistGradientBoostingClassifier
 
-    return HistGradientBoostingClassifier(max_iter=300, learning_rate=0.05, random_state=0).fit(u, y) \
-        .predict_proba(q)[:, 1]
+    c = HistGradientBoostingClassifier(max_iter=300, learning_rate=0.05, random_state=0).fit(u, y)
+    return lambda q: c.predict_proba(q)[:, 1]
 
 
-def _forest(u, y, q):
+def _forest(u, y):
     from sklearn.ensemble import RandomForestClassifier
 
-    return RandomForestClassifier(500, min_samples_leaf=3, random_state=0, n_jobs=-1).fit(u, y).predict_proba(q)[:, 1]
+    c = RandomForestClassifier(500, min_samples_leaf=3, random_state=0, n_jobs=-1).fit(u, y)
+    return lambda q: c.predict_proba(q)[:, 1]
 
 
-def _mlp(u, y, q):
+def _mlp(u, y):
     from sklearn.neural_network import MLPClassifier
 
-    return np.mean([MLPClassifier((64, 64), alpha=1e-3, max_iter=2000, random_state=s).fit(u, y).predict_proba(q)[:, 1]
-                    for s in range(3)], axis=0)
+    nets = [MLPClassifier((64, 64), alpha=1e-3, max_iter=2000, random_state=s).fit(u, y) for s in range(3)]
+    return lambda q: np.mean([c.predict_proba(q)[:, 1] for c in nets], axis=0)
 
 
-def _gp(u, y, q):
+def _gp(u, y):
     from sklearn.gaussian_process import GaussianProcessClassifier
     from sklearn.gaussian_process.kernels import RBF
 
     keep = np.random.default_rng(0).choice(len(y), min(len(y), 1500), replace=False)
     gp = GaussianProcessClassifier(1.0 * RBF(np.full(6, 0.5)), random_state=0).fit(u[keep], y[keep])
-    return gp.predict_proba(q)[:, 1]
+    return lambda q: gp.predict_proba(q)[:, 1]
 
 
-def _poly(u, y, q):
+def _poly(u, y):
     from sklearn.linear_model import LogisticRegression
     from sklearn.preprocessing import PolynomialFeatures
 
     f = PolynomialFeatures(4, include_bias=False).fit(u)
-    return LogisticRegression(C=10, max_iter=5000).fit(f.transform(u), y).predict_proba(f.transform(q))[:, 1]
+    c = LogisticRegression(C=10, max_iter=5000).fit(f.transform(u), y)
+    return lambda q: c.predict_proba(f.transform(q))[:, 1]
 
 
-def _additive(u, y, q):
+def _additive(u, y):
     from sklearn.linear_model import LogisticRegressionCV
     from sklearn.preprocessing import SplineTransformer
 
     s = SplineTransformer(n_knots=12, degree=3).fit(np.vstack([u, -np.ones((1, 6)), np.ones((1, 6))]))
-    fit = LogisticRegressionCV(Cs=[0.3, 1, 3, 10, 30], cv=5, scoring="neg_log_loss", max_iter=5000)
-    return fit.fit(s.transform(u), y).predict_proba(s.transform(q))[:, 1]
+    c = LogisticRegressionCV(Cs=[0.3, 1, 3, 10, 30], cv=5, scoring="neg_log_loss", max_iter=5000)
+    c.fit(s.transform(u), y)
+    return lambda q: c.predict_proba(s.transform(q))[:, 1]
+
+
+def _scale(theta, lim):
+    """Poses (m, rad) to [-1, 1] per axis over the task's limits."""
+    return (2.0 * np.asarray(theta) - lim.sum(axis=1)) / (lim[:, 1] - lim[:, 0])
+
+
+class _Scaled:
+    """A fitted estimator seen as a task model (``predict_proba`` of poses in m and rad)."""
+
+    def __init__(self, predict, limits):
+        self.predict, self.limits = predict, limits
+
+    def predict_proba(self, theta):
+        return self.predict(_scale(theta, self.limits))
 
 
 ESTIMATORS = {
@@ -131,20 +132,18 @@ def main():
         lim = np.asarray(task.limits, dtype=np.float64)
         samples = read_samples(override.get(name, shipped / f"{name}_samples.csv"))
         theta, y = np.asarray(samples.theta), np.asarray(samples.y)
-        q, axis, rate, lo, hi = read_validation(shipped / f"{name}_validation.csv")
         if name in override:
             paper = SuccessModel(limits=lim).fit(theta, y)
         else:
             paper = SuccessModel.load(shipped / f"{name}.npz")
-        scale = lambda t: (2.0 * t - lim.sum(axis=1)) / (lim[:, 1] - lim[:, 0])  # noqa: E731
-        fits = {"paper: Nadaraya-Watson": paper.predict_proba(q)}
-        for label, fn in ESTIMATORS.items():
+        fits = {"paper: Nadaraya-Watson": paper}
+        for label, fit in ESTIMATORS.items():
             if not args.only or any(w in label for w in args.only):
-                fits[label] = fn(scale(theta), y, scale(q))
-        for label, p in fits.items():
-            worst, inside, mae = score(np.asarray(p), axis, rate, lo, hi)
-            print(f"{name:6s} {label:28s} {len(y):6d} {worst:8.3f} {inside:7.2f}  {'':12s} "
-                  + " ".join(f"{m:4.2f}" for m in mae), flush=True)
+                fits[label] = _Scaled(fit(_scale(theta, lim), y), lim)
+        for label, model in fits.items():
+            a = agreement(shipped / f"{name}_validation.csv", model)
+            print(f"{name:6s} {label:28s} {len(y):6d} {a['max_mae']:8.3f} {a['all']['inside_share']:7.2f}  "
+                  f"{'':12s} " + " ".join(f"{a['axes'][k]['mae']:4.2f}" for k in AXES), flush=True)
     print("goal of issue 3: max MAE <= 0.1 and inside >= 0.90")
 
 
