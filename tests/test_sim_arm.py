@@ -53,7 +53,7 @@ def _grasp(cell, T_mg, theta, seed=5):
 def test_ur5_cell_compiles_with_the_gripper_on_the_flange(name):
     cell = make_setup(load_task(name), arm="ur5", render=False)
     m, d = cell.model, cell.data
-    assert isinstance(cell, Setup) and cell.version.endswith("-ur5")
+    assert isinstance(cell, Setup) and cell.version == "3-ur5-parts1"
     # the UR5's joints, no slides; the hand inside the flange body, carried by gravity compensation
     for n in ur5.UR5.joint_names:
         assert m.joint(f"ur5_{n}_joint").type == mujoco.mjtJoint.mjJNT_HINGE
@@ -193,7 +193,9 @@ def test_wrench_estimate_matches_the_contact_force_on_a_known_push(noise):
     pushes back 30-160 N): the CB3 estimate from the joint torques against MuJoCo's contact forces.
     The estimate is the force the arm exerts, so it reads -N_block + m_part g (the part's weight is
     not in the told payload)."""
-    cell, T_mg = _cell("task2", render=False, force_noise=noise)
+    # without noise the model's own error is measured: no per-attempt variation either (the arm's
+    # random placement can leave the part sliding on its seat at the end of the settle)
+    cell, T_mg = _cell("task2", render=False, force_noise=noise, variation=noise)
     _grasp(cell, T_mg, np.zeros(6))
     seated = cell.T_world_target @ cell.install_goal
     E = se3.invert(cell.T_effector_tcp)

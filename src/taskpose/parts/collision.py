@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .catalog import FlangedPart, PlatePart, part_spec
+from .catalog import DEFAULT_PART_VERSION, FlangedPart, PlatePart, part_spec
 from .shapes import convex_prism, square_hole_tile
 
-__all__ = ["ConvexPiece", "part_collision", "cylinder_points", "rect_minus_tiles"]
+__all__ = ["ConvexPiece", "part_collision", "feature_pieces", "cylinder_points", "rect_minus_tiles"]
 
 
 class ConvexPiece:
@@ -86,15 +86,29 @@ def _boss_points(s: FlangedPart, n=64):
     return np.vstack([np.column_stack([pts, np.full(n, z0)]), np.column_stack([pts, np.full(n, z1)])])
 
 
-def part_collision(name: str) -> list[ConvexPiece]:
+def feature_pieces(name: str, version: int = DEFAULT_PART_VERSION) -> list[ConvexPiece]:
+    """The version-2 features of a part as convex pieces (role ``"feature"``): each box or
+    cylinder the feature adds is one piece; the material a feature cuts from itself (a lug's
+    eye) is left solid, which only the fingers beyond the sampling range could tell."""
+    from .catalog import _primitive_solid
+
+    out = []
+    for feature in part_spec(name, version).features if isinstance(part_spec(name, version), FlangedPart) else ():
+        for p in feature.add:
+            v = np.asarray(_primitive_solid(p).to_mesh().vert_properties, dtype=np.float64)[:, :3]
+            out.append(ConvexPiece(v, "feature"))
+    return out
+
+
+def part_collision(name: str, version: int = DEFAULT_PART_VERSION) -> list[ConvexPiece]:
     """Convex collision pieces of a part in its model frame (metres).
 
     Flanged parts: the flange with its exact anti-rotation hole (wedges with the
     entry chamfer), the locating spigot under the flange (chamfered cylinder),
-    the boss whose flats the pads grip. The faceplate: one box (its holes meet
-    nothing in task 4).
+    the boss whose flats the pads grip, and in version 2 the features
+    (:func:`feature_pieces`). The faceplate: one box (its holes meet nothing in task 4).
     """
-    s = part_spec(name)
+    s = part_spec(name, version)
     if isinstance(s, PlatePart):
         sx, sy, sz = s.size
         return [ConvexPiece(convex_prism([[-sx / 2, -sy / 2], [sx / 2, -sy / 2], [sx / 2, sy / 2], [-sx / 2, sy / 2]],
@@ -114,4 +128,4 @@ def part_collision(name: str) -> list[ConvexPiece]:
     if s.spigot_len > 0:
         pieces.append(ConvexPiece(cylinder_points(s.spigot_r, fb - s.spigot_len, fb + 1e-4,
                                                   chamfer_bottom=s.spigot_chamfer), "spigot"))
-    return pieces
+    return pieces + feature_pieces(name, version)

@@ -90,8 +90,9 @@ import math
 import numpy as np
 
 from .. import se3
+from ..errors import InputError
 from ..parts import part_spec
-from ..parts.catalog import FlangedPart
+from ..parts.catalog import DEFAULT_PART_VERSION, FlangedPart, _check_version
 from ..parts.fixtures import CONTAINER, installed_offset
 from ..parts.gripper import PGN100, finger_spec, tcp_offset
 from ..sampling.setup import Check, SetupFault, StageOutcome
@@ -102,6 +103,9 @@ __all__ = ["MujocoCell", "CellOptions", "UR5Arm", "VERSION", "UR5_JOINT_SPEED", 
            "CB3_CONTROL_RATE"]
 
 VERSION = "2"
+#: The UR5 cell's own version: D415 camera and calibrated hand-eye, flange seated on its face,
+#: finger tips in contact for the whole attempt, the UR5's datasheet repeatability.
+UR5_CELL_VERSION = "3"
 
 #: Part's underside above its seat when the jaws open (m): the program releases the part
 #: just above the block and lets it drop onto the chamfered spigot and pin.
@@ -158,18 +162,26 @@ class CellOptions:
     frames : camera frames averaged by DetectMarker; pixel_noise : grey levels (std)
     variation : per-attempt physical variation (module docstring); with it,
     pad_friction_spread, metal_friction_spread, grip_spread : half ranges of the relative factors
-    repeatability : m, standard deviation per axis of every commanded waypoint
+    repeatability : m, standard deviation per axis of every commanded waypoint (None: the arm's,
+        module docstring)
     arm : "slides" (the default: six slides and hinges, the cell the shipped data come from) or
         "ur5" (the paper's UR5, module docstring)
     joint_speed, joint_acceleration : rad/s, rad/s², caps of every move of the UR5
     force_noise : the UR5's CB3 wrench bias and noise (module docstring)
+    hand_eye : UR5: "calibrated" (the chain uses the transform the cell's chessboard calibration
+        finds, ``MujocoCell.calibrate_hand_eye``; a cell without rendering has no camera to
+        calibrate and uses the true one) or "nominal" (the simulator's true transform)
+    calibration_views, calibration_seed : the calibration's views and the seed of its waypoints
+        and sensor noise (its own stream: the attempts' randomness is unchanged)
+    parts_version : the part's geometry (``taskpose.parts.part_spec``); the slides cell has version 1 only
     """
 
     def __init__(self, *, release_height=None, drop_height=0.085, start_jitter=(0.0005, 0.0005, np.deg2rad(0.5)),
                  frames=1, pixel_noise=2.0, open_force=40.0, render=True, variation=True,
-                 pad_friction_spread=0.15, metal_friction_spread=0.20, grip_spread=0.10, repeatability=1.0e-5,
+                 pad_friction_spread=0.15, metal_friction_spread=0.20, grip_spread=0.10, repeatability=None,
                  arm="slides", joint_speed=UR5_JOINT_SPEED, joint_acceleration=UR5_JOINT_ACCELERATION,
-                 force_noise=True):
+                 force_noise=True, hand_eye="calibrated", calibration_views=15, calibration_seed=0,
+                 parts_version=DEFAULT_PART_VERSION):
         self.release_height = release_height  # None: the part's own (RELEASE_HEIGHT)
         self.drop_height = drop_height
         self.start_jitter = np.asarray(start_jitter, dtype=np.float64)
@@ -181,6 +193,10 @@ class CellOptions:
         self.pad_friction_spread = float(pad_friction_spread)
         self.metal_friction_spread = float(metal_friction_spread)
         self.grip_spread = float(grip_spread)
+        if repeatability is None:  # the arm's own: the slides' 0.01 mm, the UR5 datasheet's ±0.1 mm as 3σ
+            from .ur5 import UR5
+
+            repeatability = UR5.repeatability / 3.0 if arm == "ur5" else 1.0e-5
         self.repeatability = float(repeatability)
         if arm not in ARMS:
             raise ValueError(f"arm must be one of {ARMS}, got {arm!r}")
@@ -191,6 +207,12 @@ class CellOptions:
             raise ValueError(f"joint_speed and joint_acceleration must be > 0, got {joint_speed!r}, "
                              f"{joint_acceleration!r}")
         self.force_noise = bool(force_noise)
+        if hand_eye not in ("calibrated", "nominal"):
+            raise ValueError(f"hand_eye must be 'calibrated' or 'nominal', got {hand_eye!r}")
+        self.hand_eye = hand_eye
+        self.calibration_views = int(calibration_views)
+        self.calibration_seed = int(calibration_seed)
+        self.parts_version = _check_version(parts_version)
 
 
 class MujocoCell:
@@ -212,15 +234,17 @@ class MujocoCell:
         self.task = task
         self.part = task.part
         self.options = options or CellOptions(**kwargs)
-        self.layout = cell_layout(self.part)
-        self.spec = part_spec(self.part)
+        self.layout = cell_layout(self.part, self.options.arm)
+        self.spec = part_spec(self.part, self.options.parts_version)
         self.finger = finger_spec(self.part)
         # each cell owns its model (it switches some contacts on and off during an attempt)
         if self.options.arm == "slides":
+            if self.options.parts_version != 1:
+                raise ValueError("the slides cell has version-1 parts only; use arm='ur5'")
             self.model = copy.copy(compile_model(self.part))
         else:
-            self.model = copy.copy(compile_model(self.part, self.options.arm))
-            self.version = f"{VERSION}-{self.options.arm}"
+            self.model = copy.copy(compile_model(self.part, self.options.arm, self.options.parts_version))
+            self.version = f"{UR5_CELL_VERSION}-{self.options.arm}-parts{self.options.parts_version}"
         self.data = mujoco.MjData(self.model)
         m = self.model
         self._ids = {
@@ -254,14 +278,21 @@ class MujocoCell:
         self._grip_scale = 1.0
         from ..parts.collision import part_collision
 
-        roles = {f"part_{k}": p.role for k, p in enumerate(part_collision(self.part))}
+        roles = {f"part_{k}": p.role for k, p in enumerate(part_collision(self.part, self.options.parts_version))}
+        self._geom_role = self._roles_of_geoms()
+        self.role_names = sorted(set(self._geom_role))
+        self._role_id = np.array([self.role_names.index(r) for r in self._geom_role])
+        #: set to a (roles, roles) float array of zeros to record the largest penetration (m) of every
+        #: pair of roles (``role_names``) over the steps run; None: off
+        self.penetration_trace = None
         self._is_boss = np.array([roles.get(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g)), "") in
                                   ("boss", "plate") for g in self._tip_geoms], dtype=bool)
         # hand-eye: the camera's pose in the effector (hand) frame, OpenCV axes (z forward, y down)
         T_e_cam = np.eye(4)
         T_e_cam[:3, :3] = _R_from_quat(m.cam_quat[self._ids["cam"]])
         T_e_cam[:3, 3] = m.cam_pos[self._ids["cam"]]
-        self.hand_eye = T_e_cam @ np.diag([1.0, -1.0, -1.0, 1.0])
+        self.hand_eye_true = T_e_cam @ np.diag([1.0, -1.0, -1.0, 1.0])
+        self.hand_eye = self.hand_eye_true  # what the program's chain uses (calibrated below on the UR5)
         self.T_world_target = _trans(*self.layout.target)
         self.T_model_marker = _trans(z=self.spec.top + 0.0002)
         self.install_goal = installed_offset(self.part) if isinstance(self.spec, FlangedPart) else np.eye(4)
@@ -283,6 +314,11 @@ class MujocoCell:
         self._last_force = np.zeros(3)
         self._last_raw = np.zeros((1, 3))
         self._tick = 0
+        self.calibration = None
+        if self.arm is not None and self.options.hand_eye == "calibrated" and self.options.render:
+            self.calibration = self.calibrate_hand_eye(self.options.calibration_views,
+                                                       self.options.calibration_seed)
+            self.hand_eye = self.calibration.T_effector_sensor
 
     # ------------------------------------------------------------------ geometry helpers
     def part_pose(self) -> np.ndarray:
@@ -361,6 +397,49 @@ class MujocoCell:
         self.data.qpos[self._qadr_arm] = self._cmd
         self.data.ctrl[2:8] = self._cmd
 
+    def _roles_of_geoms(self) -> list:
+        """Each geom's part and role, e.g. ``"part:spigot"``, ``"target:bore"``, ``"finger:pad"``."""
+        from ..parts.collision import part_collision
+        from ..parts.fixtures import container, motor_block, start_stand
+        from ..parts.gripper import finger_pieces
+
+        mj, m = self._mj, self.model
+        pieces = {"part": part_collision(self.part, self.options.parts_version), "stand": start_stand(self.part),
+                  "target": motor_block(self.part) if isinstance(self.spec, FlangedPart) else container(),
+                  "finger_l": finger_pieces(self.part)[0], "finger_r": finger_pieces(self.part)[0]}
+        out = []
+        for g in range(m.ngeom):
+            name = mj.mj_id2name(m, mj.mjtObj.mjOBJ_GEOM, g) or ""
+            body, _, k = name.rpartition("_")
+            if body in pieces and k.isdigit():
+                out.append(f"{body.split('_')[0]}:{pieces[body][int(k)].role}")
+            elif name.startswith(("foot_", "pad_")):
+                out.append(f"{'part' if name.startswith('foot') else 'finger'}:{name.split('_')[0]}")
+            else:
+                out.append(name or f"geom{g}")
+        return out
+
+    def _trace_penetration(self):
+        d = self.data
+        n = d.ncon
+        if n:
+            c = d.contact
+            a, b = self._role_id[c.geom1[:n]], self._role_id[c.geom2[:n]]
+            lo, hi = np.minimum(a, b), np.maximum(a, b)
+            np.maximum.at(self.penetration_trace, (lo, hi), -c.dist[:n])
+
+    def contacts(self) -> list:
+        """The active contacts now: (role a, role b, penetration m (> 0: overlapping), normal force N),
+        roles as ``"part:spigot"``, ``"target:bore"`` (see ``parts.collision`` and ``parts.fixtures``)."""
+        mj, m, d = self._mj, self.model, self.data
+        out, f = [], np.zeros(6)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            mj.mj_contactForce(m, d, i, f)
+            a, b = sorted((self._geom_role[c.geom1], self._geom_role[c.geom2]))
+            out.append((a, b, float(-c.dist), float(f[0])))
+        return out
+
     # ------------------------------------------------------------------ Setup protocol
     def reset(self, rng) -> None:
         mj, m, d = self._mj, self.model, self.data
@@ -406,7 +485,7 @@ class MujocoCell:
     def detect_marker(self):
         if not self.options.render:  # exact marker pose (tests of the transform chain)
             T_world_marker = self.part_pose() @ self.T_model_marker
-            return se3.invert(self.effector_pose() @ self.hand_eye) @ T_world_marker
+            return se3.invert(self.effector_pose() @ self.hand_eye_true) @ T_world_marker
         return self._detect()
 
     def forward_kinematics(self) -> np.ndarray:
@@ -425,9 +504,10 @@ class MujocoCell:
         peak = max(peak, self._grip(close=True, duration=0.05, hold=0.28))
         # Once the pads hold the part, the finger tips (0.3-1 mm above its flange) are out of
         # play; their contacts would only add a rubber-creep artefact of the soft pad contacts.
-        m = self.model
-        m.geom_conaffinity[self._tip_geoms] = self._tip_affinity & ~self._grip_bit
-        m.geom_conaffinity[self._tip_geoms[self._is_boss]] = self._tip_affinity[self._is_boss]
+        if self.arm is None:  # the UR5 cell keeps them on (its stiff contacts do not creep)
+            m = self.model
+            m.geom_conaffinity[self._tip_geoms] = self._tip_affinity & ~self._grip_bit
+            m.geom_conaffinity[self._tip_geoms[self._is_boss]] = self._tip_affinity[self._is_boss]
         lift = _trans(z=0.05) @ T_e
         peak = max(peak, self._move(lift, 0.25))
         self._grasped = self._holding()
@@ -481,7 +561,7 @@ class MujocoCell:
             T_s_m = self._detect()
             if T_s_m is None:
                 return None
-            T_world_model = self.effector_pose() @ self.hand_eye @ T_s_m @ se3.invert(self.T_model_marker)
+            T_world_model = self.forward_kinematics() @ self.hand_eye @ T_s_m @ se3.invert(self.T_model_marker)
         return se3.invert(self.T_world_target) @ T_world_model
 
     def _plate_inside(self, T_target_model):
@@ -513,7 +593,7 @@ class MujocoCell:
         T_s_m = self._detect()
         if T_s_m is None:
             return None
-        T_world_model = self.effector_pose() @ self.hand_eye @ T_s_m @ se3.invert(self.T_model_marker)
+        T_world_model = self.forward_kinematics() @ self.hand_eye @ T_s_m @ se3.invert(self.T_model_marker)
         return self._plate_inside(se3.invert(self.T_world_target) @ T_world_model)
 
     def diagnosis(self) -> str:
@@ -639,6 +719,8 @@ class MujocoCell:
                 q0, v0 = d.qpos[qadr], d.qvel[dadr]
             mj.mj_step(m, d)
             self._tick += 1
+            if self.penetration_trace is not None:
+                self._trace_penetration()
             if sample:
                 # The joint torque the servo transmits over the step. implicitfast integrates the
                 # servo's velocity term implicitly: the step applies kv·Δv less than the sensor's
@@ -675,6 +757,42 @@ class MujocoCell:
         q = self.data.qpos[self._qadr_jaw]
         return bool(q < self.finger.margin + 0.001)
 
+    # ------------------------------------------------------------------ hand-eye calibration
+    def calibrate_hand_eye(self, views: int = 15, seed: int = 0):
+        """The paper's hand-eye calibration in this cell (``taskpose.sim.handeye``): the arm takes the
+        camera to ``views`` waypoints above the chessboard (planned with the nominal transform, as a
+        programmer would from the mount's drawing), and at each the program reads its forward
+        kinematics and detects the board in a noisy frame; Park & Martin's AX = XB gives
+        ``T_effector_sensor``. Every move is simulated (the arm's repeatability included); the
+        cell is reset afterwards by the next ``reset``.
+
+        Returns ``handeye.HandEyeCalibration``; raises ``InputError`` when fewer than
+        ``handeye.MIN_VIEWS`` views see the board (naming the views that did not).
+        """
+        from . import handeye
+        from .model import BOARD_POSITION
+
+        rng = np.random.default_rng([int(seed), 0x4E7E])
+        self.reset(rng)
+        T_world_board = _trans(*BOARD_POSITION)
+        T_world_board[2, 3] += 0.0004  # the printed sheet's face
+        board = handeye.Chessboard()
+        waypoints = handeye.calibration_views(T_world_board, self.hand_eye_true, views, rng)
+        fk, seen, missed = [], [], []
+        for k, T in enumerate(waypoints):
+            self._move(T, 0.6, settle=0.3)
+            T_s_b = handeye.detect_board(self.sensor_frames(1)[0], board, self.K)
+            if T_s_b is None:
+                missed.append(k)
+                continue
+            fk.append(self.forward_kinematics())
+            seen.append(T_s_b)
+        try:
+            return handeye.solve_hand_eye(fk, seen, source=f"hand-eye calibration of the {self.part} cell")
+        except InputError as exc:
+            raise InputError(f"{exc.reason}; the board was not found in views {missed}", path=exc.path,
+                             field=exc.field) from None
+
     # ------------------------------------------------------------------ camera
     def render(self):
         """RGB (H, W, 3) uint8 image of the wrist camera."""
@@ -687,15 +805,31 @@ class MujocoCell:
         self._renderer.update_scene(self.data, camera=self._ids["cam"], scene_option=self._scene_option)
         return self._renderer.render()
 
+    def sensor_frames(self, n: int = 1) -> list:
+        """``n`` frames of the still scene as the camera delivers them: the rendered image with
+        independent N(0, ``pixel_noise``) grey levels per pixel and frame, uint8. The UR5's
+        D415 frames are grey (H, W): the detectors convert to grey first, and the grey of
+        three channels with independent noise has noise σ·|(0.299, 0.587, 0.114)| = 0.668 σ,
+        drawn directly (a third of the cost at 1280 x 720); the slides' are RGB."""
+        sigma = self.options.pixel_noise
+        if self.arm is None:
+            img = self.render().astype(np.float64)
+            return [np.clip(np.rint(img + self._rng.normal(0.0, sigma, img.shape) if sigma else img), 0, 255)
+                    .astype(np.uint8) for _ in range(n)]
+        import cv2
+
+        gray = cv2.cvtColor(self.render(), cv2.COLOR_RGB2GRAY).astype(np.float32)
+        frames = []
+        for _ in range(n):
+            noisy = gray + np.float32(0.668 * sigma) * self._rng.standard_normal(gray.shape, dtype=np.float32) \
+                if sigma else gray
+            frames.append(np.clip(np.rint(noisy), 0, 255).astype(np.uint8))
+        return frames
+
     def _detect(self):
         from ..sampling.marker import detect_marker_pose
 
-        img = self.render().astype(np.float64)
-        frames = []
-        for _ in range(self.options.frames):
-            noisy = img + self._rng.normal(0.0, self.options.pixel_noise, img.shape) if self.options.pixel_noise \
-                else img
-            frames.append(np.clip(np.rint(noisy), 0, 255).astype(np.uint8))
+        frames = self.sensor_frames(self.options.frames)
         return detect_marker_pose(frames, self.K, self.marker, min_frames=max(1, self.options.frames - 1))
 
     def close(self):

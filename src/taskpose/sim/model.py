@@ -35,6 +35,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..parts import part_color, part_mass, part_mesh, part_spec
+from ..parts.catalog import DEFAULT_PART_VERSION
 from ..parts.catalog import FlangedPart
 from ..parts.collision import ConvexPiece, part_collision
 from ..parts.fixtures import CONTAINER, container, motor_block, start_stand
@@ -48,6 +49,11 @@ MARKER_TEXTURE_PIXELS = 256
 # Contact settings (DESIGN.md: stiff, penetration 0.02-0.1 mm at 20-160 N)
 _SOLREF_HARD = "0.002 1"
 _SOLIMP_HARD = "0.95 0.99 0.0005 0.5 2"
+#: The UR5 cell's metal and printed contacts: a higher impedance at first touch (0.98 against
+#: 0.95), so a fit under a quasi-static load of 20 N overlaps by at most a tenth of its radial
+#: clearance (motor cap 2's pin: 0.05 mm; tests/test_sim_handeye.py). Impedances of 0.999 and more
+#: launched a seated part off its block under the same push.
+_SOLIMP_FIT = "0.98 0.99 0.0005 0.5 2"
 _SOLREF_PAD = "0.002 1"
 _SOLIMP_PAD = "0.9 0.95 0.001 0.5 2"
 # Rubber dome pads: Coulomb friction 1.0; a small torsional friction (patch radius ~1 mm)
@@ -92,13 +98,28 @@ class CellLayout:
     arm_base_yaw: float = math.pi
 
 
-def cell_layout(part: str) -> CellLayout:
-    """The layout of the cell of ``part``'s task."""
+#: The paper's wrist camera on the UR5 cell: an Intel RealSense D415's colour stream at 1280 x 720,
+#: field of view 69.4 x 42.5 degrees (Intel RealSense D400 series datasheet, "RGB sensor FOV
+#: (H x V)"; fy = 360 / tan(21.25 deg) = 925 px, square pixels). It views the marker from 0.20 m
+#: (the fingers stay above the parts' bosses; the 40 mm marker spans 185 px).
+D415_COLOR = {"image": (1280, 720), "fovy": 42.5, "camera_distance": 0.20}
+
+#: The UR5 cell's calibration chessboard (``taskpose.sim.handeye``): its centre on the table,
+#: beside the stand and the target, within the arm's reach.
+BOARD_POSITION = (0.62, 0.15, 0.0)
+
+
+def cell_layout(part: str, arm: str = "slides") -> CellLayout:
+    """The layout of the cell of ``part``'s task on ``arm`` (the UR5's has the D415 camera)."""
+    from dataclasses import replace
+
     s = part_spec(part)
     if isinstance(s, FlangedPart):
         stand_h = s.spigot_len + 0.02
-        return CellLayout(stand=(0.40, 0.0, stand_h), target=(0.40, 0.30, 0.06))
-    return CellLayout(stand=(0.40, 0.0, 0.024), target=(0.40, 0.30, CONTAINER.floor))
+        layout = CellLayout(stand=(0.40, 0.0, stand_h), target=(0.40, 0.30, 0.06))
+    else:
+        layout = CellLayout(stand=(0.40, 0.0, 0.024), target=(0.40, 0.30, CONTAINER.floor))
+    return replace(layout, **D415_COLOR) if arm == "ur5" else layout
 
 
 def _fmt(v):
@@ -115,7 +136,7 @@ _BITS = {  # role -> (contype, conaffinity)
     "foot": (ENV, ENV), "flange": (0, PIN | GRIP), "flange_hole": (0, PIN | GRIP), "boss": (0, GRIP),
     "spigot": (0, ENV | BORE), "plate": (ENV, ENV | GRIP),
     "block": (ENV, ENV), "rail": (ENV, ENV), "pedestal": (ENV, ENV), "floor": (ENV, ENV), "wall": (ENV, ENV),
-    "pin": (PIN, 0), "bore": (BORE, 0), "finger": (GRIP, ENV), "housing": (GRIP, ENV), "pad": (GRIP, ENV),
+    "feature": (0, ENV | GRIP), "pin": (PIN, 0), "bore": (BORE, 0), "finger": (GRIP, ENV), "housing": (GRIP, ENV), "pad": (GRIP, ENV),
 }
 
 
@@ -172,12 +193,19 @@ def _as_box(v):
     return 0.5 * (lo + hi), 0.5 * (hi - lo)
 
 
-def _pieces_xml(prefix, pieces, assets, geom_attrs, rgba=None, reuse=None, visual=False):
-    """Geoms of convex pieces (boxes as primitives); ``reuse``: visual copies of declared meshes."""
+#: The UR5 cell's collision bits: the flange seats on its face (block, stand rails and table),
+#: instead of the slides cell's four spheres under it.
+_BITS_UR5 = {**_BITS, "flange": (0, ENV | PIN | GRIP)}
+
+
+def _pieces_xml(prefix, pieces, assets, geom_attrs, rgba=None, reuse=None, visual=False, bits_of=None):
+    """Geoms of convex pieces (boxes as primitives); ``reuse``: visual copies of declared meshes;
+    ``bits_of``: role -> (contype, conaffinity), default ``_BITS``."""
     out = []
+    bits_of = bits_of or _BITS
     for k, p in enumerate(pieces):
         mname = f"{reuse or prefix}_{k}"
-        bits = "" if visual else 'contype="{}" conaffinity="{}" '.format(*_BITS[p.role])
+        bits = "" if visual else 'contype="{}" conaffinity="{}" '.format(*bits_of[p.role])
         vis = f' rgba="{_fmt(rgba)}"' if rgba is not None else ""
         gname = "" if reuse else f'name="{mname}" '
         box = _as_box(p.vertices)
@@ -196,12 +224,14 @@ def _stl_bytes(mesh) -> bytes:
     return buf.getvalue()
 
 
-def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides") -> tuple[str, dict]:
+def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides",
+              parts_version: int = DEFAULT_PART_VERSION) -> tuple[str, dict]:
     """MJCF text of the cell for ``part`` and its asset files (name -> bytes).
 
     ``arm``: ``"slides"`` (six slides and hinges fixed to the world, the cell the shipped data
     were sampled on) or ``"ur5"`` (:mod:`taskpose.sim.ur5`'s UR5 at ``layout.arm_base``, the
-    gripper on its flange, a ``home`` keyframe); see :data:`ARMS`.
+    gripper on its flange, a ``home`` keyframe); see :data:`ARMS`. ``parts_version``: the part's
+    geometry (``taskpose.parts.part_spec``; version 2's features collide with the gripper).
     """
     if arm not in ARMS:
         raise ValueError(f"arm must be one of {ARMS}, got {arm!r}")
@@ -209,8 +239,8 @@ def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides") 
 
     from ..sampling.marker import MarkerSpec, marker_image, texture_side
 
-    layout = layout or cell_layout(part)
-    s = part_spec(part)
+    layout = layout or cell_layout(part, arm)
+    s = part_spec(part, parts_version)
     f = finger_spec(part)
     files = {}
     assets = []
@@ -225,21 +255,23 @@ def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides") 
     assets.append('<texture name="marker" type="2d" file="marker.png"/>')
     assets.append('<material name="marker" texture="marker" texrepeat="1 1" specular="0" shininess="0" '
                   'reflectance="0"/>')
-    files["part.stl"] = _stl_bytes(part_mesh(part))
+    files["part.stl"] = _stl_bytes(part_mesh(part, parts_version))
     assets.append('<mesh name="part_visual" file="part.stl"/>')
     color = np.append(part_color(part) / 255.0, 1.0)
 
     # --- part body
-    part_geoms = _pieces_xml("part", part_collision(part), assets,
-                             f'{col} solref="{_SOLREF_HARD}" solimp="{_SOLIMP_HARD}" friction="0.25 0.005 0.0001" '
-                             'density="0" priority="1"')
-    feet = _feet(s)
+    ur5 = arm == "ur5"
+    hard = _SOLIMP_FIT if ur5 else _SOLIMP_HARD
+    part_geoms = _pieces_xml("part", part_collision(part, parts_version), assets,
+                             f'{col} solref="{_SOLREF_HARD}" solimp="{hard}" friction="0.25 0.005 0.0001" '
+                             'density="0" priority="1"', bits_of=_BITS_UR5 if ur5 else None)
+    feet = [] if ur5 else _feet(s)
     part_geoms += [f'<geom name="foot_{k}" type="sphere" size="{_FOOT_R}" pos="{_fmt(p)}" contype="{ENV}" '
                    f'conaffinity="{ENV}" {col} solref="{_SOLREF_HARD}" solimp="{_SOLIMP_HARD}" '
                    'friction="0.25 0.005 0.0001" density="0" priority="1"/>' for k, p in enumerate(feet)]
     half_tex = 0.5 * texture_side(spec)
-    mass = part_mass(part)
-    mesh = part_mesh(part)
+    mass = part_mass(part, parts_version)
+    mesh = part_mesh(part, parts_version)
     com = mesh.center_mass
     inertia = mesh.moment_inertia / mesh.volume * mass  # uniform density
     full = inertia[[0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
@@ -256,8 +288,8 @@ def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides") 
     ]
 
     # --- fixtures
-    table_attr = f'{col} contype="{ENV}" conaffinity="{ENV}" solref="{_SOLREF_HARD}" solimp="{_SOLIMP_HARD}"'
-    fix_attr = f'{col} solref="{_SOLREF_HARD}" solimp="{_SOLIMP_HARD}" friction="0.25 0.005 0.0001"'
+    table_attr = f'{col} contype="{ENV}" conaffinity="{ENV}" solref="{_SOLREF_HARD}" solimp="{hard}"'
+    fix_attr = f'{col} solref="{_SOLREF_HARD}" solimp="{hard}" friction="0.25 0.005 0.0001"'
     fix_rgba = (0.55, 0.57, 0.6, 1.0)
     stand_xml = [f'<body name="stand" pos="{_fmt(layout.stand)}">',
                  *_pieces_xml("stand", start_stand(part), assets, fix_attr),
@@ -277,7 +309,7 @@ def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides") 
     L = tcp_offset(part)
     hx, hy, hz = PGN100.housing
     fingers, pad = finger_pieces(part)
-    g_attr = f'{col} solref="{_SOLREF_HARD}" solimp="{_SOLIMP_HARD}" friction="0.3 0.005 0.0001"'
+    g_attr = f'{col} solref="{_SOLREF_HARD}" solimp="{hard}" friction="0.3 0.005 0.0001"'
     pad_friction = _SWIVEL_FRICTION if f.swivel else _PAD_FRICTION
     pad_attr = (f'{col} solref="{_SOLREF_PAD}" solimp="{_SOLIMP_PAD}" friction="{pad_friction}" condim="4" '
                 'priority="2"')
@@ -306,7 +338,6 @@ def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides") 
                 *body, '</body>']
 
     cam_quat = _quat_about_x(layout.camera_tilt)
-    ur5 = arm == "ur5"
     # the hand: on the slides (below), or on the UR5's flange (tool0: z out of the flange, so the
     # hand, z up, is turned half a turn about x); gravcomp: the arm's model-based feed-forward
     # carries the gripper, as UR's controller does with the payload set in the installation
@@ -321,6 +352,9 @@ def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides") 
         'rgba="0.7 0.72 0.75 1"/>',
         f'<camera name="wrist_cam" pos="{_fmt(layout.camera_offset)}" quat="{_fmt(cam_quat)}" '
         f'fovy="{layout.fovy:.6g}"/>',
+        *([f'<geom name="d415" type="box" size="0.0495 0.010 0.0115" '
+           f'pos="{_fmt(np.asarray(layout.camera_offset) + (0.0, 0.0, 0.0115))}" {vis} rgba="0.2 0.2 0.22 1"/>']
+          if arm == "ur5" else []),
         *finger_xml("l", grav), *finger_xml("r", grav),
         '</body>',
     ]
@@ -349,6 +383,24 @@ def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides") 
         gripper_xml = [body]
         arm_actuators = frag.actuator
 
+    board_xml = []
+    if ur5:  # the hand-eye calibration's printed chessboard, flat on the table
+        from .handeye import Chessboard, chessboard_image
+
+        board = Chessboard()
+        ok, png = cv2.imencode(".png", np.dstack([chessboard_image(board)] * 3))
+        files["chessboard.png"] = png.tobytes()
+        assets.append('<texture name="chessboard" type="2d" file="chessboard.png"/>')
+        assets.append('<material name="chessboard" texture="chessboard" texrepeat="1 1" specular="0" '
+                      'shininess="0" reflectance="0"/>')
+        bw, bh = board.size
+        # the table's top as the camera sees it (the collision plane is not rendered)
+        board_xml = [f'<geom name="table_visual" type="plane" size="1 1 0.01" rgba="0.52 0.52 0.5 1" {vis}/>',
+                     f'<body name="chessboard" pos="{_fmt(BOARD_POSITION)}">',
+                     f'<geom name="chessboard" type="box" size="{bw / 2:.6g} {bh / 2:.6g} 0.0002" pos="0 0 0.0002" '
+                     f'material="chessboard" {vis}/>',
+                     '<site name="chessboard" pos="0 0 0.0004"/>', '</body>']
+
     w, h = layout.image
     xml = f"""<mujoco model="taskpose_{part}">
   <compiler angle="radian" autolimits="true"/>
@@ -366,7 +418,7 @@ def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides") 
   <worldbody>
     <geom name="table" type="plane" size="1 1 0.01" rgba="0.82 0.8 0.76 1" {table_attr}/>
     {chr(10).join(stand_xml)}
-    {chr(10).join(target_xml)}
+    {chr(10).join(target_xml + board_xml)}
     {chr(10).join(part_xml)}
     {chr(10).join(gripper_xml)}
   </worldbody>
@@ -396,11 +448,11 @@ def _quat_about_x(angle):
 
 
 @lru_cache(maxsize=None)
-def compile_model(part: str, arm: str = "slides"):
+def compile_model(part: str, arm: str = "slides", parts_version: int = DEFAULT_PART_VERSION):
     """The compiled ``mujoco.MjModel`` of ``part``'s cell with ``arm`` (cached per process)."""
     import mujoco
 
-    xml, files = build_xml(part, arm=arm)
+    xml, files = build_xml(part, arm=arm, parts_version=parts_version)
     return mujoco.MjModel.from_xml_string(xml, files)
 
 
