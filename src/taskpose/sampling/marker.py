@@ -71,9 +71,16 @@ class MarkerSpec:
         return cv2.aruco.getPredefinedDictionary(code)
 
 
-def texture_side(spec: MarkerSpec) -> float:
-    """Side in metres of the image ``marker_image`` makes (black square plus quiet zone)."""
-    return spec.size * (1.0 + 2.0 * spec.quiet_zone)
+def texture_side(spec: MarkerSpec, pixels: int | None = None) -> float:
+    """Side in metres of the image ``marker_image`` makes (black square plus quiet zone).
+
+    ``pixels``: the black square's side in the image; its quiet zone is a whole number of
+    pixels, so the printed side that makes the square measure ``spec.size`` is
+    ``size · P / pixels`` (``P`` the image's side). None: the nominal ``size · (1 + 2 · quiet_zone)``.
+    """
+    if pixels is None:
+        return spec.size * (1.0 + 2.0 * spec.quiet_zone)
+    return spec.size * (int(pixels) + 2 * int(round(spec.quiet_zone * int(pixels)))) / int(pixels)
 
 
 def marker_image(spec: MarkerSpec, pixels: int = 512) -> np.ndarray:
@@ -320,7 +327,7 @@ def render_marker_view(spec: MarkerSpec, K, T_sensor_marker, width: int, height:
     s = int(supersample)
     tex = marker_image(spec, pixels=256)
     P = tex.shape[0]
-    side = texture_side(spec)
+    side = texture_side(spec, 256)
     # Texture pixel (u, v) centre -> marker-plane point (x right, y up, origin at the centre).
     m = side / P
     S = np.array([[m, 0.0, -side / 2 + m / 2], [0.0, -m, side / 2 - m / 2], [0.0, 0.0, 1.0]])

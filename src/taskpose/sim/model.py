@@ -269,7 +269,9 @@ def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides",
     part_geoms += [f'<geom name="foot_{k}" type="sphere" size="{_FOOT_R}" pos="{_fmt(p)}" contype="{ENV}" '
                    f'conaffinity="{ENV}" {col} solref="{_SOLREF_HARD}" solimp="{_SOLIMP_HARD}" '
                    'friction="0.25 0.005 0.0001" density="0" priority="1"/>' for k, p in enumerate(feet)]
-    half_tex = 0.5 * texture_side(spec)
+    # the slides cell keeps its nominal plate (the shipped data were sampled with it; its black
+    # square is 0.18 % small, a 0.18 mm depth bias at 0.1 m); the UR5 cell's is exact
+    half_tex = 0.5 * (texture_side(spec, MARKER_TEXTURE_PIXELS) if arm == "ur5" else texture_side(spec))
     mass = part_mass(part, parts_version)
     mesh = part_mesh(part, parts_version)
     com = mesh.center_mass
