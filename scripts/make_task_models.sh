@@ -1,7 +1,12 @@
 #!/usr/bin/env bash
 # Regenerate the task models shipped with taskpose: for each task, N valid
-# samples from its simulated cell (Algorithm 1, resumable), the fit, and the
-# controlled per-axis validation (paper Fig. 1, 30 trials per point).
+# samples from its simulated cell (Algorithm 1, resumable), both fits (the
+# paper's Nadaraya-Watson, <task>.npz, and the boundary model,
+# <task>_boundary.npz), and the validation of the paper's model: the
+# controlled per-axis experiments (paper Fig. 1, 30 trials per point) and the
+# held-out off-axis points (200 centred points, 10 trials each, resumable).
+# The boundary model is then held against the same off-axis attempts (replayed
+# from their log: no attempt is run twice).
 # Usage: scripts/make_task_models.sh [N=3300] [tasks...]   (run from the repository root)
 set -euo pipefail
 N=${1:-3300}
@@ -9,12 +14,24 @@ shift || true
 TASKS=${*:-task1 task2 task3 task4}
 OUT=src/taskpose/data/models
 BIN=${BIN:-.venv/bin}
+# The off-axis points' seed: one that no choice of model form saw (the forms were chosen on
+# cross-validation of the samples alone, scripts/study_models.py).
+OFFAXIS_SEED=${OFFAXIS_SEED:-17}
 mkdir -p "$OUT"
 for task in $TASKS; do
   seed=${task//[!0-9]/}
   "$BIN/taskpose" sample --task "$task" -n "$N" -o "$OUT/${task}_samples.csv" --seed "$seed" --resume
   "$BIN/taskpose" fit "$OUT/${task}_samples.csv" --task "$task" -o "$OUT/${task}.npz"
-  "$BIN/taskpose" validate --task "$task" --model "$OUT/${task}.npz" --trials 30 -o "build/validation/$task"
+  "$BIN/taskpose" fit "$OUT/${task}_samples.csv" --task "$task" --estimator boundary -o "$OUT/${task}_boundary.npz"
+  "$BIN/taskpose" validate --task "$task" --model "$OUT/${task}.npz" --measures controlled --trials 30 \
+    -o "build/validation/$task"
   cp "build/validation/$task/validation.csv" "$OUT/${task}_validation.csv"
   cp "build/validation/$task/validation.png" "$OUT/${task}_validation.png"
+  "$BIN/taskpose" validate --task "$task" --model "$OUT/${task}.npz" --measures offaxis --seed "$OFFAXIS_SEED" \
+    -o "build/validation/$task"
+  cp "build/validation/$task/offaxis.csv" "$OUT/${task}_offaxis.csv"
+  cp "build/validation/$task/offaxis.png" "$OUT/${task}_offaxis.png"
+  "$BIN/taskpose" validate --task "$task" --model "$OUT/${task}_boundary.npz" --measures offaxis \
+    --seed "$OFFAXIS_SEED" -o "build/validation/$task"
+  cp "build/validation/$task/offaxis.png" "$OUT/${task}_boundary_offaxis.png"
 done

@@ -113,7 +113,7 @@ class FakeDataset:
     def tasks(self):
         return dict(self._tasks)
 
-    def task_model(self, name):
+    def task_model(self, name, which="default"):
         raise FileNotFoundError(f"no model file for {name} in the fake dataset")
 
 

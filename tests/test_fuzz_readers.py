@@ -11,7 +11,8 @@ Two profiles: ``test_fuzz_fast`` (``make test``: 150 inputs per reader,
 about 2,000 in all, derandomised) and ``test_fuzz_long`` (``make test-all``,
 marked slow: 1,200 per reader, over 15,000 in all). The readers: samples, poses,
 4x4 text, sample log, the estimator's results (resume), evaluation's BOP results,
-task JSON, task model and feature cache ``.npz``, PCD, PLY, PNG, BOP JSON. Set
+task JSON, task model (nw, and either form through ``load_task_model``) and feature cache ``.npz``,
+PCD, PLY, PNG, BOP JSON, off-axis points, a dataset's task model index. Set
 ``TASKPOSE_FUZZ_REPORT=path.json`` to write the count of inputs and outcomes
 per reader.
 """
@@ -40,7 +41,10 @@ from taskpose.evaluation.results import read_bop_csv
 from taskpose.features.pipeline import load_features
 from taskpose.samples import read_poses, read_samples
 from taskpose.sampling.log import COLUMNS, read_log
-from taskpose.success import SuccessModel
+from taskpose.dataset.task_models import index_file, read_index
+from taskpose.sampling.offaxis import POINT_COLUMNS as OFFAXIS_COLUMNS
+from taskpose.sampling.offaxis import read_offaxis
+from taskpose.success import SuccessModel, load_task_model
 from taskpose.tasks import load_task
 
 TINY = Path(__file__).parent / "fixtures" / "bop_tiny"
@@ -84,7 +88,13 @@ def _text_seeds() -> dict:
                + format_result_row(1, 0, 1, 0.9, T, 0.1) + format_result_row(1, 1, 1, 0.8, T, 0.2))
     plain_bop = ("scene_id,im_id,obj_id,score,R,t,time\n1,0,1,0.9,1 0 0 0 1 0 0 0 1,0 0 500,0.1\n"
                  "1,1,1,0.8,0 -1 0 1 0 0 0 0 1,10 -20 600,-1\n")
-    return {"samples": [samples.encode(), plain.encode()], "poses": [poses.encode(), matrix.encode() * 2],
+    offaxis = ("# format: taskpose-offaxis 1\n# task: task1\n" + ",".join(OFFAXIS_COLUMNS) + "\n"
+               + "".join(f"{k},centred,centred:{k}," + ",".join(repr(float(v)) for v in t)
+                         + f",4,{k % 5},0,{k % 5 / 4!r},0.1,0.9,0.5\n" for k, t in enumerate(theta[:5])))
+    index = json.dumps({"format": "taskpose-task-models 1", "tasks": {"task1": {
+        "paper": "task1.npz", "default": "task1.npz", "nw": "task1.npz", "boundary": "task1_boundary.npz"}}})
+    return {"offaxis": [offaxis.encode()], "task_model_index": [index.encode()],
+            "samples": [samples.encode(), plain.encode()], "poses": [poses.encode(), matrix.encode() * 2],
             "matrix": [matrix.encode()], "log": [log.encode()], "results": [results.encode()],
             "evaluation_results": [results.encode(), plain_bop.encode()], "task": [TASK1.read_bytes()]}
 
@@ -107,7 +117,13 @@ def _binary_seeds() -> dict:
     save_features(WORK / "seed_features.npz", Features(rng.normal(size=(k, 3)), rng.normal(size=(k, 3)),
                                                        rng.random((k, 352)), np.tile(np.eye(3), (k, 1, 1)),
                                                        0.01, 0.002, 0.004))
+    from taskpose.success import BoundaryModel
+
+    boundary_path = WORK / "seed_boundary.npz"
+    BoundaryModel(limits=np.tile([-0.01, 0.01], (6, 1)), faces=2, n_starts=1, max_iter=5).fit(
+        theta, (theta[:, 0] > 0).astype(int)).save(boundary_path)
     return {"model": [model_path.read_bytes()], "features": [(WORK / "seed_features.npz").read_bytes()],
+            "task_model": [model_path.read_bytes(), boundary_path.read_bytes()],
             "pcd": [(WORK / "seed_a.pcd").read_bytes(), (WORK / "seed_b.pcd").read_bytes()],
             "ply": [(TINY / "models" / "obj_000001.ply").read_bytes(), ascii_ply],
             "png": [(TINY / "test" / "000001" / "depth" / "000000.png").read_bytes(),
@@ -141,6 +157,14 @@ def _results(path):
     return read_meta(path), read_done(path)
 
 
+def _index(path):
+    """The task model index (``dataset.task_models``) of a folder holding it, and one lookup in it."""
+    folder = WORK / "index"
+    folder.mkdir(exist_ok=True)
+    shutil.copyfile(path, folder / "task_models.json")
+    return read_index(folder), index_file(folder, folder, "task1", "boundary")
+
+
 def _png(path, which):
     """The depth seed as depth (checked against the camera's 40 x 30), the mask seed as an image."""
     return read_depth_png(path, 0.1, (40, 30)) if which == 0 else read_image(path, (40, 30))
@@ -150,7 +174,8 @@ READERS = {"evaluation_results": (read_bop_csv, ".csv"), "features": (load_featu
            "samples": (read_samples, ".csv"), "poses": (read_poses, ".txt"), "matrix": (read_matrix_txt, ".txt"),
            "log": (read_log, ".csv"), "results": (_results, ".csv"), "task": (load_task, ".json"),
            "model": (SuccessModel.load, ".npz"), "pcd": (read_pcd, ".pcd"), "ply": (read_ply, ".ply"),
-           "png": (_png, ".png"), "bop": (None, ".json")}
+           "png": (_png, ".png"), "bop": (None, ".json"), "task_model": (load_task_model, ".npz"),
+           "offaxis": (read_offaxis, ".csv"), "task_model_index": (_index, ".json")}
 
 
 # ---------------------------------------------------------------- inputs

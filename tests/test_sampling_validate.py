@@ -103,9 +103,12 @@ def test_validate_command(tmp_path, capsys):
     model.save(tmp_path / "m.npz")
     out = tmp_path / "val"
     assert main(["validate", "--task", "task1", "--model", str(tmp_path / "m.npz"), "--trials", "4",
-                 "--points", "3", "--setup", "scripted", "--workers", "1", "-o", str(out)]) == 0
+                 "--points", "3", "--setup", "scripted", "--workers", "1", "-o", str(out),
+                 "--offaxis-points", "20", "--offaxis-trials", "2"]) == 0
     text = capsys.readouterr().out
     assert "MAE" in text and (out / "validation.png").exists() and (out / "validation.pdf").exists()
+    # both measures by default: the off-axis points too
+    assert "off-axis: 20 points" in text and (out / "offaxis.csv").exists() and (out / "offaxis.png").exists()
     written = json.loads((out / "summary.json").read_text())
     summary = written["summary"]
     worst = max(v["mae"] for k, v in summary.items() if k != "all")

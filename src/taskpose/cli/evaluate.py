@@ -18,22 +18,34 @@ def add_evaluation_args(parser) -> None:
     g.add_argument("--max-points", type=int, default=5000, help="at most this many model points (0: all)")
     g.add_argument("--controlled", action="append", default=[], metavar="TASK=CSV",
                    help="a controlled per-axis experiment of TASK, drawn beside its model (Fig. 1)")
+    g.add_argument("--offaxis", action="append", default=[], metavar="TASK=CSV",
+                   help="held-out off-axis points of TASK (`taskpose validate`'s offaxis.csv), scored with the "
+                        "task's model (default: the dataset's tasks/<task>_offaxis.csv)")
+    g.add_argument("--task-model", choices=("default", "paper", "nw", "boundary"), default="default",
+                   help="which of the dataset's task models scores: its default (the paper's until the new model "
+                        "validates), the paper's Nadaraya-Watson (paper = nw), or the boundary model")
     g.add_argument("--executed", action="append", default=[], metavar="PATH",
                    help="the executed truth (`taskpose execute`'s executed.csv, or its folder); repeatable, "
                         "rows concatenated: avg p against what the robot achieved")
 
 
-def evaluation_kwargs(args) -> dict:
-    controlled = {}
-    for item in args.controlled:
+def _task_files(items, flag) -> dict:
+    out = {}
+    for item in items:
         task, sep, path = item.partition("=")
         if not sep or not task or not path:
-            raise InputError(f"--controlled expects TASK=CSV, got {item!r}")
-        controlled[task] = path
+            raise InputError(f"{flag} expects TASK=CSV, got {item!r}")
+        out[task] = path
+    return out
+
+
+def evaluation_kwargs(args) -> dict:
+    controlled = _task_files(args.controlled, "--controlled")
     return {"n_boot": args.n_boot, "seed": args.seed, "figures": not args.no_figures,
             "bop_errors": not args.no_bop_errors, "model_points": args.model_points,
             "max_points": args.max_points or None, "controlled": controlled,
-            "executed": list(args.executed) or None}
+            "offaxis": _task_files(args.offaxis, "--offaxis"),
+            "executed": list(args.executed) or None, "task_model": args.task_model}
 
 
 def _f(x) -> str:
@@ -60,11 +72,25 @@ def print_truth(doc) -> None:
               + ";" + verdict, file=sys.stderr)
 
 
+def scored_with_line(doc) -> str:
+    """One line: which task model scored each task (``summary.json``'s ``scored_with``)."""
+    from ..success.task_models import describe_estimator
+
+    used = doc.get("scored_with") or {}
+    choice = (doc.get("parameters") or {}).get("task_model", "default")
+    if not used:
+        return f"scored with: no task model was used (--task-model {choice})"
+    return f"scored with the {choice} task models: " + "; ".join(
+        f"{task} {describe_estimator(u.get('estimator'))}" + (f" {u['file']}" if u.get("file") else "")
+        for task, u in sorted(used.items()))
+
+
 def print_outcome(doc, out) -> None:
     from ..evaluation.tables import terminal_table
 
     heading = {k: {"part": v.get("part")} for k, v in doc.get("tasks", {}).items()}
     print(terminal_table(doc.get("aggregates", []), heading))
+    print(scored_with_line(doc), file=sys.stderr)
     for f in doc.get("results", []):
         bad = {k: v for k, v in f["defects"].items() if v}
         m = f["matching"]
@@ -79,6 +105,14 @@ def print_outcome(doc, out) -> None:
             print(f"{task} model against {c['file']}: largest per-axis mean |p - rate| {c['max_mae']:.2f}"
                   + ("" if inside is None else f", p inside the 95% interval at {inside:.0%} of the points")
                   + verdict, file=sys.stderr)
+    for task, m in sorted((doc.get("offaxis") or {}).items()):
+        paper = m.get("paper") or {}
+        beside = "" if paper.get("brier") is None else f" (the paper's model: {paper['brier']:.4f})"
+        gap = m.get("max_bin_gap")
+        f4 = lambda x: "-" if x is None else f"{x:.4f}"  # noqa: E731
+        print(f"{task} model against off-axis points {m['file']}: mean |p - rate| {_f(m.get('mean_abs_error'))}, "
+              f"Brier {f4(m.get('brier'))}{beside} against a constant rate {f4(m.get('brier_baseline'))}"
+              + ("" if gap is None else f", largest bin gap {gap:.3f}"), file=sys.stderr)
     print_truth(doc)
     for note in doc.get("log", []):
         print(f"note: {note}", file=sys.stderr)

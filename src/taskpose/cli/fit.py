@@ -1,4 +1,8 @@
-"""``taskpose fit SAMPLES.csv -o MODEL.npz``: fit the success model to grasp samples."""
+"""``taskpose fit SAMPLES.csv -o MODEL.npz``: fit a success model to grasp samples.
+
+``--estimator nw`` (the default) is the paper's Nadaraya-Watson estimate; ``--estimator boundary``
+the boundary model (``taskpose.success.boundary``). Both record the same provenance.
+"""
 from __future__ import annotations
 
 import sys
@@ -12,23 +16,29 @@ from ..tasks import AXES
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("fit", help="fit the success model P(X=1|theta) to samples",
-                              description="Fit the Nadaraya-Watson success model (paper Sec. 3.1) to a sample "
-                                          "file; bandwidths by leave-one-out log-likelihood.")
+                              description="Fit a success model to a sample file: the paper's Nadaraya-Watson "
+                                          "estimate (Sec. 3.1; bandwidths by leave-one-out log-likelihood) or "
+                                          "the boundary model (soft faces around the canonical grasp, maximum "
+                                          "likelihood).")
     p.add_argument("samples", help="sample file (CSV with header tx,ty,tz,rx,ry,rz,y, or 7 values per row)")
     p.add_argument("-o", "--out", required=True, help="model file to write (.npz)")
+    p.add_argument("--estimator", choices=("nw", "boundary"), default="nw",
+                   help="nw: the paper's Nadaraya-Watson (default); boundary: the boundary model")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--task", help="task name or file: its sampling limits bound the model")
     g.add_argument("--limits", help='sampling limits "lo,hi;lo,hi;..." for tx,ty,tz (m), rx,ry,rz (rad); '
                                      'write --limits="-0.01,0.01;..." (with =) since they start with a minus')
-    p.add_argument("--bandwidth", help="fixed bandwidth(s), one value or six comma-separated (m, rad); "
+    p.add_argument("--bandwidth", help="nw: fixed bandwidth(s), one value or six comma-separated (m, rad); "
                                        "skips the search")
-    p.add_argument("--neighbors", choices=("auto", "exact", "local"), default="auto",
-                   help="exact sums, or the local cut-off for large N (default: auto)")
+    p.add_argument("--neighbors", choices=("auto", "exact", "local"), default=None,
+                   help="nw: exact sums, or the local cut-off for large N (default: auto)")
     p.add_argument("--radius", type=float, default=None,
-                   help="local cut-off in scaled distance (default: from a 1e-3 budget on its effect on p, 5.75)")
-    p.add_argument("--max-iter", type=int, default=100, help="bandwidth search iterations (default 100)")
+                   help="nw: local cut-off in scaled distance (default: from a 1e-3 budget on its effect on p, 5.75)")
+    p.add_argument("--max-iter", type=int, default=None,
+                   help="iterations of the search: nw's bandwidth search (default 100), the boundary model's "
+                        "optimiser per start (default 500)")
     p.add_argument("--loo-subsample", type=int, default=None,
-                   help="search on the LOO terms of this many random samples (every sample still enters "
+                   help="nw: search on the LOO terms of this many random samples (every sample still enters "
                         "the sums); for N in the millions")
     p.add_argument("--seed", type=int, default=None, help="seed of the random checks; recorded as provenance")
     p.set_defaults(func=run)
@@ -88,6 +98,13 @@ def run(args) -> int:
             print(f"limits of task {task.name!r}, named in the sample file", file=sys.stderr)
         except InputError:
             task = None
+    if args.estimator != "nw":
+        given = [flag for flag, v in (("--bandwidth", args.bandwidth), ("--neighbors", args.neighbors),
+                                      ("--radius", args.radius), ("--loo-subsample", args.loo_subsample))
+                 if v is not None]
+        if given:
+            raise InputError(f"{', '.join(given)}: options of the nw estimator, not of {args.estimator}",
+                             field=given[0])
     bandwidth = parse_bandwidth(args.bandwidth) if args.bandwidth else None
     print(f"{len(samples)} samples ({int(samples.y.sum())} successes) from {args.samples}", file=sys.stderr)
     seed = args.seed if args.seed is not None else samples.meta.get("seed")
@@ -101,11 +118,15 @@ def run(args) -> int:
         "seed": seed, "design": samples.meta.get("design", "uniform" if samples.meta.get("setup") else None),
     }
 
+    if args.estimator == "boundary":
+        return _fit_boundary(args, samples, limits, provenance)
+
     def progress(it, h, ll):
         print(f"  iteration {it:3d}  LOO log-likelihood {ll:.4f}", file=sys.stderr, flush=True)
 
-    model = SuccessModel(bandwidth=bandwidth, limits=limits, neighbors=args.neighbors, radius=args.radius,
-                         max_iter=args.max_iter, loo_subsample=args.loo_subsample, random_state=args.seed)
+    model = SuccessModel(bandwidth=bandwidth, limits=limits, neighbors=args.neighbors or "auto", radius=args.radius,
+                         max_iter=100 if args.max_iter is None else args.max_iter, loo_subsample=args.loo_subsample,
+                         random_state=args.seed)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         model.fit(samples.theta, samples.y, provenance=provenance, callback=progress)
@@ -130,5 +151,39 @@ def run(args) -> int:
         print(f"cut-off at scaled distance {c['radius']:.3g}: max |dp| {c['max_abs_dp']:.2e}{share} over "
               f"{c['n_checked']} checked samples (worst-case bound {c['max_bound']:.2e})")
     print(calibration_table(model).to_text())
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _fit_boundary(args, samples, limits, provenance) -> int:
+    """``--estimator boundary``: fit, save with the same provenance as nw, print what the fit found."""
+    from ..success import BoundaryModel
+    from ..success.model import _check_limits_any, _inside_only
+
+    theta, y = samples.theta, samples.y
+    if limits is not None:  # refused as nw refuses them: samples of another task, most likely
+        theta, y, _ = _inside_only(theta, y, _check_limits_any(limits), False, str(args.samples))
+    kw = {} if args.max_iter is None else {"max_iter": args.max_iter}
+    model = BoundaryModel(limits=limits, random_state=0 if args.seed is None else args.seed, **kw)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model.fit(theta, y, provenance=provenance)
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    p0 = float(model.predict_proba(np.zeros((1, 6)))[0])
+    p = model.predict_proba(theta)
+    brier = float(np.mean((p - y) ** 2))
+    rate = float(np.mean(y))
+    model.metadata_["diagnostics"] = {"p_at_canonical": p0, "in_sample_brier": brier,
+                                      "brier_of_base_rate": rate * (1 - rate)}
+    model.save(args.out)
+    info = model.fit_info_
+    print(f"boundary model: {model.faces} faces, {model.stars} stars, {info['n_params']} parameters; "
+          f"p0 {model.p0_:.4f}")
+    print(f"log-likelihood: {info['log_likelihood']:.4f} ({info['log_likelihood'] / len(y):.4f} per sample); "
+          f"{info['n_iter']} iterations of the best of {len(info['starts'])} starts, {info['time_s']:.2f} s, "
+          f"{'converged' if info['converged'] else 'not converged: ' + info['message']}")
+    print(f"in-sample Brier score: {brier:.4f} (base rate alone: {rate * (1 - rate):.4f})")
+    print(f"p at the canonical grasp: {p0:.3f}")
     print(f"wrote {args.out}")
     return 0

@@ -11,7 +11,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("predict", help="success probability of poses under a fitted model",
                               description="p = P(X=1|theta) per pose; poses as 6-vectors (tx,ty,tz m; rx,ry,rz "
                                           "rad) or 4x4 matrices (one per row of 16 values, or 4 rows each).")
-    p.add_argument("model", help="model file (.npz) written by taskpose fit")
+    p.add_argument("model", help="model file (.npz) written by taskpose fit (any --estimator)")
     p.add_argument("poses", help="pose file")
     p.add_argument("-o", "--out", help="write a CSV tx,ty,tz,rx,ry,rz,p instead of printing p")
     p.set_defaults(func=run)
@@ -20,9 +20,9 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from ..files import atomic_write
     from ..samples import POSE_COLUMNS, read_poses
-    from ..success import SuccessModel
+    from ..success import load_task_model
 
-    model = SuccessModel.load(args.model)
+    model = load_task_model(args.model)
     theta = read_poses(args.poses)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -35,6 +35,8 @@ def run(args) -> int:
         print(f"wrote {len(p)} probabilities to {args.out}", file=sys.stderr)
     else:
         sys.stdout.write("".join(f"{v:.6f}\n" for v in p))
-    print(f"{len(p)} poses: mean p {np.mean(p):.4f}; {model.last_outside_} outside the sampling limits (p = 0), "
-          f"{model.last_underflow_} with all kernel weights underflowing (p = 0)", file=sys.stderr)
+    underflow = getattr(model, "last_underflow_", None)  # a kernel model's: the boundary model has no weights
+    print(f"{len(p)} poses: mean p {np.mean(p):.4f}; {model.last_outside_} outside the sampling limits (p = 0)"
+          + ("" if underflow is None else f", {underflow} with all kernel weights underflowing (p = 0)"),
+          file=sys.stderr)
     return 0

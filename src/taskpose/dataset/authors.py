@@ -310,31 +310,42 @@ class AuthorsDataset:
         s = read_samples(self._dir(obj_id) / "sigmas" / "training_samples.txt")
         return s.theta, s.y
 
-    def task_model(self, task_name: str) -> Path:
+    def task_model(self, task_name: str, which: str = "default") -> Path:
         """A success model fitted to the released training samples, cached beside them
-        (``sigmas/taskpose_model.npz``) when the folder is writable, else in a temporary folder."""
+        (``sigmas/taskpose_model.npz``; the boundary model's ``sigmas/taskpose_boundary.npz``)
+        when the folder is writable, else in a temporary folder.
+
+        ``which``: ``default`` (``taskpose.success.DEFAULT_ESTIMATOR``), ``paper`` (the paper's
+        Nadaraya-Watson) or an estimator's name (``nw``, ``boundary``).
+        """
         import tempfile
 
-        from ..success import SuccessModel
+        from ..success.model import _check_limits_any, _inside_only
+        from ..success.task_models import ESTIMATORS, estimator_for_choice, model_file_name
 
+        estimator = estimator_for_choice(which)
         names = {v: k for k, v in self._task_names().items()}
         if task_name not in names:
             raise InputError(f"unknown task {task_name!r}; the dataset has {sorted(names)}", path=self.root)
         oid = names[task_name]
         sigmas = self._dir(oid) / "sigmas"
-        path = sigmas / "taskpose_model.npz"
+        path = sigmas / ("taskpose_model.npz" if estimator == "nw" else f"taskpose_{estimator}.npz")
         if path.is_file():
             return path
         theta, y = self.training_samples(oid)
         task = self.tasks()[task_name]
         # the released samples were drawn by another program: any beyond the task's limits are dropped
-        model = SuccessModel(limits=task.limits).fit(theta, y, drop_outside=True, provenance={
-            "task": task_name, "setup": "authors' released training samples",
-            "sample_file": str((sigmas / "training_samples.txt").name)})
+        provenance = {"task": task_name, "setup": "authors' released training samples",
+                      "sample_file": str((sigmas / "training_samples.txt").name)}
+        if estimator == "nw":
+            model = ESTIMATORS[estimator](limits=task.limits).fit(theta, y, drop_outside=True, provenance=provenance)
+        else:
+            theta, y, _ = _inside_only(theta, y, _check_limits_any(task.limits), True, sigmas / "training_samples.txt")
+            model = ESTIMATORS[estimator](limits=task.limits).fit(theta, y, provenance=provenance)
         try:
             model.save(path)
         except OSError:
-            path = Path(tempfile.mkdtemp(prefix="taskpose-")) / f"{task_name}.npz"
+            path = Path(tempfile.mkdtemp(prefix="taskpose-")) / model_file_name(task_name, estimator)
             model.save(path)
         return path
 

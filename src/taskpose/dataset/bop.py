@@ -625,7 +625,7 @@ class BopDataset:
             return {}
         out = {}
         for p in sorted(folder.glob("*.json")):
-            if p.name.endswith(".meta.json") or p.name.endswith("_provenance.json"):
+            if p.name.endswith(".meta.json") or p.name.endswith("_provenance.json") or p.name == "task_models.json":
                 continue
             task = load_task(p)
             if task.model is not None:  # read later (and hashed into results): it must be the dataset's own
@@ -633,12 +633,22 @@ class BopDataset:
             out[task.name] = task
         return out
 
-    def task_model(self, task_name: str) -> Path:
-        """Path of a task's fitted success model (.npz)."""
+    def task_model(self, task_name: str, which: str = "default") -> Path:
+        """Path of a task's fitted success model (.npz).
+
+        ``which``: ``default`` (the dataset's default), ``paper`` (the paper's Nadaraya-Watson)
+        or an estimator's name (``nw``, ``boundary``), looked up in ``tasks/task_models.json``
+        (:mod:`taskpose.dataset.task_models`); a dataset without that index has the paper's
+        model only (the file its task file names), which is also its default.
+        """
+        from .task_models import index_file
+
         tasks = self.tasks()
         if task_name not in tasks:
             raise InputError(f"unknown task {task_name!r}; the dataset has {sorted(tasks)}", path=self.root / "tasks")
-        path = tasks[task_name].model_path()
+        path = index_file(self.root / "tasks", self.root, task_name, which)
+        if path is None:
+            path = tasks[task_name].model_path()
         if path is None or not path.is_file():
             raise InputError(f"task {task_name} has no fitted model file ({path})", path=tasks[task_name].path)
         return path

@@ -6,6 +6,13 @@ with the stereo noise model; ground truth of every part in every image, the
 target's canonical grasp in the sensor frame, visibility masks and visible
 fractions; the task files with their fitted success models.
 
+The parts' geometry is one version of :mod:`taskpose.parts.catalog`
+(``parts_version``, default :data:`~taskpose.parts.catalog.DEFAULT_PART_VERSION`):
+the meshes, the fused models, the rendered scenes (stable poses included) and the
+symmetries of ``models_info.json`` (found on that version's mesh) all come from
+it, and ``dataset_info.json`` records it (``parts_version``, also in ``config``).
+Readers that need the part geometry take it from there (:func:`dataset_parts_version`).
+
 Reproducible and resumable: image j of (part, setting) draws from its own
 seed ``item_seed(seed, index)`` with a fixed index per (part, setting, j),
 so the same seed gives the same images whatever the worker count, and a
@@ -38,7 +45,7 @@ from .camera import D415_848x480
 from .noise import StereoNoise, apply_noise
 from .render import Renderer
 
-__all__ = ["BuildConfig", "build_dataset", "scene_id_of", "INFO_FILE"]
+__all__ = ["BuildConfig", "build_dataset", "scene_id_of", "INFO_FILE", "dataset_parts_version"]
 
 INFO_FILE = "dataset_info.json"
 _IMAGE_INDEX_STRIDE = 100_000  # seed index = (part * 3 + setting) * stride + image: prefixes stay the same
@@ -60,6 +67,7 @@ class BuildConfig:
     model_voxel : m, voxel of the fused models
     rgb_ext : ".jpg" or ".png"
     noise : StereoNoise parameters as a dict
+    parts_version : the parts' geometry version (``taskpose.parts.catalog``, 1 or 2)
     """
 
     images_per_setting: int = 50
@@ -71,6 +79,7 @@ class BuildConfig:
     model_voxel: float = 1e-3
     rgb_ext: str = ".jpg"
     noise: dict = field(default_factory=lambda: asdict(StereoNoise()))
+    parts_version: int = 1
 
     def content_key(self) -> dict:
         """The fields that must match to resume (images_per_setting may grow)."""
@@ -78,6 +87,34 @@ class BuildConfig:
         d.pop("images_per_setting")
         d["parts"], d["settings"] = list(self.parts), list(self.settings)
         return d
+
+
+def _with_version(config: dict) -> dict:
+    """A recorded configuration with ``parts_version`` (a build made before versions existed: 1)."""
+    return {**config, "parts_version": config.get("parts_version", 1)} if isinstance(config, dict) else config
+
+
+def dataset_parts_version(root) -> int | None:
+    """The parts version a taskpose dataset (a folder or a loaded dataset) was built with (``dataset_info.json``).
+
+    A dataset built before versions existed records none: version 1. None when the
+    folder has no ``dataset_info.json`` (another BOP dataset, or an unfinished build).
+    InputError when the recorded value is not a known version.
+    """
+    from ..parts.catalog import PART_VERSIONS
+
+    path = Path(root if isinstance(root, (str, Path)) else root.root) / INFO_FILE  # a folder or a loaded dataset
+    if not path.is_file():
+        return None
+    info = _read_state(path, "dataset info")
+    config = info.get("config", {})
+    if not isinstance(config, dict):
+        raise InputError("expected an object", path=path, field="config")
+    version = info.get("parts_version", config.get("parts_version", 1))
+    if isinstance(version, bool) or version not in PART_VERSIONS:
+        raise InputError(f"unknown parts version {version!r}; known versions: "
+                         f"{', '.join(map(str, PART_VERSIONS))}", path=path, field="parts_version")
+    return int(version)
 
 
 def scene_id_of(part_index: int, setting_index: int) -> int:
@@ -89,13 +126,13 @@ def scene_id_of(part_index: int, setting_index: int) -> int:
 # workers (module level: picklable)
 
 @functools.lru_cache(maxsize=None)
-def _part_specs(parts: tuple):
+def _part_specs(parts: tuple, version: int = 1):
     from ..parts import OBJ_IDS, part_color, part_mesh
     from .scenes import PartSpec, stable_poses
 
     specs = []
     for name in parts:
-        mesh = part_mesh(name)
+        mesh = part_mesh(name, version)
         poses, probs = stable_poses(mesh)
         specs.append(PartSpec(name, int(OBJ_IDS[name]), mesh, np.asarray(part_color(name), dtype=np.uint8),
                               poses, probs))
@@ -136,7 +173,7 @@ def render_image(job: dict) -> dict:
 
     cfg = job["config"]
     parts = tuple(cfg["parts"])
-    specs = _part_specs(parts)
+    specs = _part_specs(parts, cfg.get("parts_version", 1))
     target = specs[job["part_index"]]
     others = [s for k, s in enumerate(specs) if k != job["part_index"]]
     camera = D415_848x480(cfg["depth_scale"])
@@ -193,7 +230,7 @@ def reconstruct_part(job: dict) -> dict:
     from .models import discrete_symmetries, reconstruct_model
 
     cfg = job["config"]
-    spec = _part_specs(tuple(cfg["parts"]))[job["part_index"]]
+    spec = _part_specs(tuple(cfg["parts"]), cfg.get("parts_version", 1))[job["part_index"]]
     cloud = reconstruct_model(spec.mesh, spec.color, rng=item_rng(cfg["seed"], job["seed_index"]),
                               n_views=cfg["model_views"], voxel=cfg["model_voxel"],
                               camera=D415_848x480(cfg["depth_scale"]), noise=StereoNoise(**cfg["noise"]))
@@ -213,8 +250,9 @@ def default_task_models_dir() -> Path:
 
 
 def install_task_models(out, tasks, source_dir=None, seed: int = 0) -> dict:
-    """Copy each task's fitted model (and its samples, provenance, validation figure) into
-    ``out/tasks`` and write the task files pointing to them.
+    """Copy each task's fitted models (and its samples, provenance, validation figure) into
+    ``out/tasks`` and write the task files pointing to them (the paper's model, ``<task>.npz``),
+    and ``tasks/task_models.json``, the index of every model (``dataset.task_models``).
 
     A task with no model in ``source_dir`` gets a provisional one fitted on the
     synthetic success function, marked ``provisional`` in its metadata.
@@ -252,6 +290,9 @@ def install_task_models(out, tasks, source_dir=None, seed: int = 0) -> dict:
         with atomic_write(folder / f"{task.name}_provenance.json") as fh:
             json.dump(entry, fh, indent=2)
         report[task.name] = entry
+    from .task_models import write_index  # which file of each task is the paper's model, which the default
+
+    write_index(folder, [t.name for t in tasks])
     return report
 
 
@@ -368,7 +409,7 @@ def _read_symmetries(path: Path) -> np.ndarray:
 def build_dataset(out, *, images_per_setting: int = 50, seed: int = 0, workers: int | None = None,
                   task_models=None, parts=None, settings=SETTINGS, model_views: int = 48,
                   depth_scale: float = 0.1, noise: StereoNoise | None = None, executor=None,
-                  progress: bool = True, log=print) -> dict:
+                  progress: bool = True, log=print, parts_version: int | None = None) -> dict:
     """Generate the benchmark dataset in ``out`` (BOP layout; see the module docstring).
 
     Parameters
@@ -384,18 +425,21 @@ def build_dataset(out, *, images_per_setting: int = 50, seed: int = 0, workers: 
     depth_scale : mm per depth unit
     noise : StereoNoise of the test images and the model views (default: a D415)
     executor : an existing ``taskpose.parallel`` executor (overrides ``workers``)
+    parts_version : the parts' geometry (``taskpose.parts.catalog``; None: its ``DEFAULT_PART_VERSION``)
 
     Returns
     -------
     dict : the content of ``dataset_info.json``
     """
     from ..parts import PART_NAMES
+    from ..parts.catalog import DEFAULT_PART_VERSION, _check_version
 
     t0 = time.time()
     out = Path(out)
+    version = _check_version(DEFAULT_PART_VERSION if parts_version is None else parts_version)
     cfg = BuildConfig(images_per_setting=int(images_per_setting), seed=int(seed),
                       parts=tuple(parts or PART_NAMES), settings=tuple(settings), depth_scale=float(depth_scale),
-                      model_views=int(model_views), noise=asdict(noise or StereoNoise()))
+                      model_views=int(model_views), noise=asdict(noise or StereoNoise()), parts_version=version)
     if images_per_setting < 1:
         raise InputError(f"images per setting must be >= 1, got {images_per_setting}")
     unknown = [p for p in cfg.parts if p not in PART_NAMES]
@@ -407,7 +451,7 @@ def build_dataset(out, *, images_per_setting: int = 50, seed: int = 0, workers: 
     info_path = out / INFO_FILE
     if info_path.is_file():
         info = _read_state(info_path, "dataset info")
-        if info.get("config") == {**cfg.content_key(), "images_per_setting": cfg.images_per_setting}:
+        if _with_version(info.get("config")) == {**cfg.content_key(), "images_per_setting": cfg.images_per_setting}:
             log(f"dataset in {out} is complete; reusing it")
             return info
     state = out / ".build"
@@ -415,8 +459,9 @@ def build_dataset(out, *, images_per_setting: int = 50, seed: int = 0, workers: 
     cfg_path = state / "config.json"
     if cfg_path.is_file():
         old = _read_state(cfg_path, "build configuration")
-        if old != cfg.content_key():
-            raise InputError("the folder holds a build with another configuration (seed, parts, ...); "
+        if _with_version(old) != cfg.content_key():
+            raise InputError("the folder holds a build with another configuration (seed, parts, parts version, "
+                             "...); "
                              "choose another --out or delete it", path=out)
     else:
         with atomic_write(cfg_path) as fh:
@@ -428,7 +473,7 @@ def build_dataset(out, *, images_per_setting: int = 50, seed: int = 0, workers: 
     jobs = []  # the long jobs first (task models, then model fusion), so no worker idles at the end
     clouds_dir = out / "models_reconstructed"
     for k, name in enumerate(cfg.parts):
-        oid = _part_specs(cfg.parts)[k].obj_id
+        oid = _part_specs(cfg.parts, cfg.parts_version)[k].obj_id
         if not ((clouds_dir / f"obj_{oid:06d}.ply").is_file() and (state / f"symmetries_{oid:06d}.json").is_file()):
             jobs.append({"kind": "model", "part_index": k, "seed_index": _MODEL_INDEX_BASE + k, "config": cfg_dict})
     tasks = [t for p, t in _tasks_by_part().items() if p in cfg.parts]
@@ -455,7 +500,7 @@ def build_dataset(out, *, images_per_setting: int = 50, seed: int = 0, workers: 
                              "scene_id": sid, "im_id": j, "config": cfg_dict,
                              "seed_index": (k * len(SETTINGS) + s) * _IMAGE_INDEX_STRIDE + j})
     n_images = len(cfg.parts) * len(cfg.settings) * cfg.images_per_setting
-    specs = _part_specs(cfg.parts)
+    specs = _part_specs(cfg.parts, cfg.parts_version)
     meshes = {s.obj_id: _colored(s.mesh, s.color) for s in specs}
     write_models(out, meshes)
     if jobs:
@@ -526,7 +571,7 @@ def _write_annotations(out: Path, cfg: BuildConfig, done: dict, task_report: dic
                                      "fx": float(cam.K[0, 0]), "fy": float(cam.K[1, 1]), "height": cam.height,
                                      "width": cam.width})
     return {
-        "format": "taskpose-bop", "taskpose_version": __version__,
+        "format": "taskpose-bop", "taskpose_version": __version__, "parts_version": cfg.parts_version,
         "config": {**cfg.content_key(), "images_per_setting": cfg.images_per_setting},
         "sensor": "simulated Intel RealSense D415, 848x480 depth mode",
         "n_targets": len(targets),

@@ -110,17 +110,20 @@ def dataset_facts(dataset, targets) -> dict:
 
 def task_facts(ctx: EvaluationContext) -> dict:
     """Per task: part, gripper, criterion, limits, symmetries, its model's file and hash."""
-    out = {}
+    out, scored = {}, ctx.scored_with()
     for name, task in sorted(ctx.tasks().items()):
         f = {"part": task.part, "obj_id": int(task.obj_id), "gripper": task.gripper, "criterion": task.criterion,
              "limits": np.asarray(task.limits).tolist(), "tau_t_m": task.tau_t, "tau_r_rad": task.tau_r,
              "symmetries": int(len(task.symmetries)), "T_model_grasp_is_identity":
              bool(np.allclose(task.T_model_grasp, np.eye(4))), "description": task.description}
         try:
-            path = Path(ctx.dataset.task_model(name))
+            path = ctx.model_path(name)
             f["model"], f["model_sha256"] = str(path), sha256_file(path)
         except Exception as exc:
             f["model"], f["model_error"] = None, f"{type(exc).__name__}: {exc}"
+        used = scored.get(name)
+        if used is not None:
+            f["model_choice"], f["model_estimator"] = used["choice"], used["estimator"]
         bw = getattr(ctx._models.get(name), "bandwidth_", None)
         if bw is not None:
             f["bandwidth"] = np.asarray(bw).tolist()
@@ -181,7 +184,43 @@ def _agreements(ctx, controlled, log) -> dict:
     return out
 
 
-def _draw_figures(out, rows, ctx, controlled, log):
+def _offaxis_agreements(ctx, files, log) -> dict:
+    """Per task: its scoring model against its held-out off-axis points (``sampling.offaxis``).
+
+    p is the scoring model's at each point; beside it the paper's model's headline measures on
+    the same points when the scoring model is another (issue 17: a Brier score below the paper's).
+    """
+    from ..sampling.offaxis import measures_of_rows, read_offaxis
+    from ..success import PAPER_ESTIMATOR, load_task_model
+    from ..success.task_models import estimator_of
+
+    out = {}
+    for name, path in sorted(files.items()):
+        model = ctx.model(name)
+        if model is None:
+            continue
+        try:
+            rows, meta = read_offaxis(path)
+            theta = np.array([[r[a] for a in ("tx", "ty", "tz", "rx", "ry", "rz")] for r in rows]).reshape(-1, 6)
+            measures = measures_of_rows(rows, model.predict_proba(theta))
+        except Exception as exc:  # a bad file is reported, never fatal
+            log.append(f"off-axis points of {name}: {type(exc).__name__}: {exc}")
+            continue
+        paper = None
+        if name not in ctx._given and estimator_of(model) != PAPER_ESTIMATOR:
+            try:
+                ref = load_task_model(ctx.dataset.task_model(name, which="paper"))
+                m = measures_of_rows(rows, ref.predict_proba(theta))
+                paper = {k: m[k] for k in ("mean_abs_error", "brier", "brier_baseline", "brier_skill", "max_bin_gap")}
+            except Exception as exc:  # the comparison is extra: noted, never fatal
+                log.append(f"off-axis points of {name}: the paper's model not compared ({type(exc).__name__}: {exc})")
+        out[name] = {"file": Path(path).name, "trials": meta.get("trials"), "seed": meta.get("seed"),
+                     "setup": meta.get("setup"), **measures, "paper": paper,
+                     "scored_by_paper": estimator_of(model) == PAPER_ESTIMATOR}
+    return out
+
+
+def _draw_figures(out, rows, ctx, controlled, log, offaxis=None):
     """Every figure the data allows; a figure that fails is logged, not fatal."""
     fig_dir = out / "figures"
     written = []
@@ -219,11 +258,25 @@ def _draw_figures(out, rows, ctx, controlled, log):
         v = np.concatenate([c[2] for c in curves[task].values()])
         p = np.concatenate([c[1] for c in curves[task].values()])
         series.setdefault(task, []).append(("controlled", v, p))
+    for task, m in sorted((offaxis or {}).items()):
+        attempt(f"offaxis_{task}", _offaxis_figure, m, task, fig_dir / f"offaxis_{task}")
     if series:
         attempt("succ_adc_xyplot", figs.fig_succ_adc_xyplot, series, fig_dir / "succ_adc_xyplot")
     if curves:
         attempt("controlled_adc_vs_gp", figs.fig_controlled_adc_vs_gp, curves, fig_dir / "controlled_adc_vs_gp")
     return written
+
+
+def _offaxis_figure(measures, task, stem) -> list[Path]:
+    """The reliability diagram of a task's off-axis points under the scoring model (PNG and PDF)."""
+    from ..sampling.offaxis import plot_reliability
+
+    stem = Path(stem)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    paths = [stem.with_suffix(".png"), stem.with_suffix(".pdf")]
+    plot_reliability(measures, *paths, title=f"{task}: the scoring model against held-out off-axis points "
+                                            f"({measures.get('file')})")
+    return paths
 
 
 def _executed_paths(executed) -> list[Path]:
@@ -284,7 +337,7 @@ def _truth_section(out, rows, files, executed_rows, n_boot, seed, log) -> tuple[
 
 def evaluate(dataset, results, out, *, models=None, targets=None, n_boot=1000, seed=0, bop_errors=True,
              figures=True, model_points="cloud", max_points=5000, obj_id=None, controlled=None,
-             executed=None, progress=True, summary_extra=None) -> dict:
+             executed=None, progress=True, summary_extra=None, task_model="default", offaxis=None) -> dict:
     """Score results files and write scores, summary, tables and figures to ``out``.
 
     Parameters
@@ -309,6 +362,12 @@ def evaluate(dataset, results, out, *, models=None, targets=None, n_boot=1000, s
         Executed rows that fit no score row, or a file made for another dataset, are noted in
         the log; evaluation goes on
     summary_extra : dict, more top-level sections of ``summary.json`` (``benchmark``'s own)
+    offaxis : dict task -> path of held-out off-axis points (``taskpose validate``'s ``offaxis.csv``);
+        a task without one uses the dataset's ``tasks/<task>_offaxis.csv`` when it fits the task;
+        each is scored with the task's scoring model (``summary.json``'s ``offaxis``)
+    task_model : which of the dataset's task models scores: "default", "paper" (the paper's
+        Nadaraya-Watson) or an estimator's name ("nw", "boundary"); ``summary.json`` (its
+        ``scored_with``: per task the estimator and file) and ``manifest.json`` record what scored
 
     Returns
     -------
@@ -321,13 +380,15 @@ def evaluate(dataset, results, out, *, models=None, targets=None, n_boot=1000, s
     doc, written = _evaluate(dataset, results, out, models=models, targets=targets, n_boot=n_boot,
                              seed=seed, bop_errors=bop_errors, figures=figures, model_points=model_points,
                              max_points=max_points, obj_id=obj_id, controlled=controlled, executed=executed,
-                             progress=progress, extra=summary_extra)
-    manifest.finish(out, doc["run"], written)
+                             progress=progress, extra=summary_extra, task_model=task_model, offaxis=offaxis)
+    manifest.finish(out, doc["run"], written, extra={"task_model": doc["parameters"]["task_model"],
+                                                     "scored_with": doc["scored_with"]})
     return doc
 
 
 def _evaluate(dataset, results, out, *, models, targets, n_boot, seed, bop_errors, figures, model_points,
-              max_points, obj_id, controlled, executed, progress, extra) -> tuple[dict, list[str]]:
+              max_points, obj_id, controlled, executed, progress, extra, task_model,
+              offaxis) -> tuple[dict, list[str]]:
     """``evaluate``'s work: every output but the final manifest; returns the summary and the files written.
 
     Everything that can fail on a bad input (the dataset, the results, the executed files) is
@@ -337,8 +398,12 @@ def _evaluate(dataset, results, out, *, models, targets, n_boot, seed, bop_error
         from ..dataset import load_dataset
 
         dataset = load_dataset(dataset)
-    ctx = EvaluationContext(dataset, models=models, model_points=model_points, max_points=max_points, seed=seed)
+    ctx = EvaluationContext(dataset, models=models, model_points=model_points, max_points=max_points, seed=seed,
+                            task_model=task_model)
     targets = list(dataset.targets() if targets is None else targets)
+    if task_model != "default":  # a model the dataset does not ship is refused now, not row by row
+        for name in sorted(set(ctx.tasks()) - set(models or {})):
+            ctx.model_path(name)
     exec_paths = _executed_paths(executed) if executed is not None else []
     exec_files, exec_rows = _read_executed(exec_paths)
     loaded = []
@@ -387,8 +452,12 @@ def _evaluate(dataset, results, out, *, models, targets, n_boot, seed, bop_error
 
     controlled, notes = controlled_experiments(dataset, ctx.tasks(), controlled)
     log.extend(notes)
+    offaxis_files, notes = controlled_experiments(dataset, ctx.tasks(), offaxis, suffix="_offaxis.csv",
+                                                  what="off-axis points")
+    log.extend(notes)
+    offaxis_doc = _offaxis_agreements(ctx, offaxis_files, log)
     log.extend(note for _, note in sorted(ctx.model_notes.items()))
-    drawn = _draw_figures(out, rows, ctx, controlled, log) if figures else []
+    drawn = _draw_figures(out, rows, ctx, controlled, log, offaxis_doc) if figures else []
     truth = None
     if exec_paths:
         log.extend(_dataset_notes(dataset, exec_files))
@@ -404,10 +473,11 @@ def _evaluate(dataset, results, out, *, models, targets, n_boot, seed, bop_error
            "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
            "parameters": {"n_boot": n_boot, "seed": seed, "bop_errors": bop_errors, "model_points": model_points,
                           "max_points": max_points, "settings": list(SETTINGS), "p_success": 0.9,
-                          "best_fraction": 0.25, "matching_error": "ADC"},
+                          "best_fraction": 0.25, "matching_error": "ADC", "task_model": task_model},
            "versions": versions(), "dataset": dataset_facts(dataset, targets), "tasks": tfacts,
            "results": files, "aggregates": aggregates, "controlled": _agreements(ctx, controlled, log),
-           "figures": drawn,
+           "offaxis": offaxis_doc,
+           "figures": drawn, "scored_with": ctx.scored_with(),
            "model_errors": dict(ctx.model_errors), "log": log}
     if truth is not None:
         doc["truth"] = truth

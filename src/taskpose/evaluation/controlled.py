@@ -39,7 +39,8 @@ def _other_version(path, task) -> bool:
     return recorded is not None and recorded != task.sampling_sha256
 
 
-def controlled_experiments(dataset, tasks, given=None) -> tuple[dict, list]:
+def controlled_experiments(dataset, tasks, given=None, *, suffix: str = "_validation.csv",
+                           what: str = "controlled experiment") -> tuple[dict, list]:
     """The controlled experiment to hold each task's model against, and notes on what was left out.
 
     A task's experiment is the one ``given`` for it (used even if measured on another version of
@@ -51,6 +52,8 @@ def controlled_experiments(dataset, tasks, given=None) -> tuple[dict, list]:
     dataset : object with ``root`` (a dataset folder), or None
     tasks : dict name -> Task
     given : dict name -> path, optional
+    suffix, what : the dataset's file of each task is ``tasks/<task><suffix>``; ``what`` names it
+        in the notes (the held-out off-axis points: ``_offaxis.csv``, "off-axis points")
 
     Returns
     -------
@@ -59,17 +62,17 @@ def controlled_experiments(dataset, tasks, given=None) -> tuple[dict, list]:
     given = given or {}
     found, notes = {}, []
     for name in sorted(set(given) - set(tasks)):
-        notes.append(f"controlled experiment given for {name}, which is not a task of the dataset: not used")
+        notes.append(f"{what} given for {name}, which is not a task of the dataset: not used")
     root = getattr(dataset, "root", None)
     for name, task in sorted(tasks.items()):
         if name in given:
             path = Path(given[name])
             if path.is_file() and _other_version(path, task):
-                notes.append(f"controlled experiment {path.name} was measured on another version of {name}; "
+                notes.append(f"{what} {path.name} was measured on another version of {name}; "
                              "used as given")
             found[name] = path
             continue
-        path = Path(root) / "tasks" / f"{name}_validation.csv" if root is not None else None
+        path = Path(root) / "tasks" / f"{name}{suffix}" if root is not None else None
         if path is None or not path.is_file():
             continue
         if _other_version(path, task):

@@ -64,9 +64,10 @@ def begin(folder, run: str | None = None, tool: str = "evaluate") -> str:
     return run
 
 
-def finish(folder, run: str, files, tool: str = "evaluate") -> dict:
+def finish(folder, run: str, files, tool: str = "evaluate", extra: dict | None = None) -> dict:
     """Write the manifest of ``run``: every file (paths relative to ``folder``) with its SHA-256 and size.
 
+    ``extra``: more top-level facts of the run (``evaluate``: which task models scored it).
     Returns the manifest document. Call it after the run's last output is in place.
     """
     folder = Path(folder)
@@ -74,7 +75,8 @@ def finish(folder, run: str, files, tool: str = "evaluate") -> dict:
     for rel in dict.fromkeys(str(Path(f).as_posix()) for f in files):
         path = folder / rel
         listed[rel] = {"sha256": sha256_file(path), "size": path.stat().st_size}
-    doc = {"format": MANIFEST_FORMAT, "run": run, "tool": tool, "complete": True, "files": listed}
+    doc = {"format": MANIFEST_FORMAT, "run": run, "tool": tool, "complete": True, "files": listed,
+           **{k: v for k, v in (extra or {}).items() if k not in ("format", "run", "tool", "complete", "files")}}
     _write(folder, doc)
     return doc
 

@@ -46,6 +46,9 @@ CAPTIONS = {
     "calibration": "Reliability diagram: in each tenth of p, the mean success rate the robot achieved "
                    "executing those estimates against their mean p (numbers: estimates per bin); a task model "
                    "that predicts the robot puts the points on the diagonal.",
+    "offaxis": "Reliability diagram of the scoring model on held-out off-axis points (taskpose validate): per "
+               "tenth of p, the points' mean measured success rate against their mean p (numbers: points per bin; "
+               "hollow: fewer than 20, not judged; grey: the goal, within 0.05 of the diagonal).",
     "truth_vs_p": "Per task, each method's average p against its executed success rate, with both 95% "
                   "bootstrap intervals; grey: within 0.05 of the diagonal (the goal).",
 }
@@ -188,6 +191,51 @@ def _controlled_table(doc):
     return "\n".join(out)
 
 
+def _offaxis_table(doc):
+    """Each task's scoring model against held-out off-axis points (issue 17, measure 2)."""
+    from ..sampling.offaxis import BIN_MIN_POINTS, GOAL_BIN_GAP
+
+    off = doc.get("offaxis") or {}
+    if not off:
+        return ("<p>No held-out off-axis points were given or found (a dataset's "
+                "<code>tasks/&lt;task&gt;_offaxis.csv</code>, written by <code>taskpose validate</code>).</p>")
+    head = ("task", "file", "points", "attempts", "success rate", "mean |p − rate|", "… if p were the truth",
+            "Brier", "constant-rate Brier",
+            "skill", "paper's model: Brier", f"largest bin gap (bins ≥ {BIN_MIN_POINTS})",
+            f"bins within {GOAL_BIN_GAP:g}")
+    out = [f"<p>Displacements drawn where estimates land (the centred design, on a seed stream of its own, and "
+           f"the executed estimates when given), each run in the task's cell; p of the model that scored the "
+           f"tables. Brier: mean (p − y)² over every attempt, against predicting the pooled success rate "
+           f"everywhere. A rate of a few trials scatters around the true p, so even a perfect model's mean "
+           f"|p − rate| is not 0: the column beside it is what a model whose p were the truth would expect. "
+           f"Goal: |mean p − mean rate| &le; {GOAL_BIN_GAP:g} in every tenth of p holding at least "
+           f"{BIN_MIN_POINTS} points, and a Brier score below the paper's model's. The figures "
+           f"<code>offaxis_*</code> draw the reliability diagram.</p>",
+           "<table><tr>" + "".join(f"<th>{escape(h)}</th>" for h in head) + "</tr>"]
+    for task, m in sorted(off.items()):
+        paper = m.get("paper") or {}
+        goal = (m.get("goal") or {}).get("met")
+        if m.get("scored_by_paper"):
+            versus = "(it scored)"
+        elif paper.get("brier") is None:
+            versus = "–"
+        else:  # the goal: below the paper's
+            versus = _fmt(paper["brier"], 4)
+            if m.get("brier") is not None and not m["brier"] < paper["brier"]:
+                versus = f"<span class='warn'>{versus}</span>"
+        cells = [escape(str(task)), escape(str(m.get("file"))), _fmt(m.get("points")), _fmt(m.get("attempts")),
+                 _fmt(m.get("rate")), _fmt(m.get("mean_abs_error")), _fmt(m.get("mean_abs_error_if_true")),
+                 _fmt(m.get("brier"), 4),
+                 _fmt(m.get("brier_baseline"), 4), _fmt(m.get("brier_skill")),
+                 versus,
+                 _fmt(m.get("max_bin_gap")),
+                 "–" if goal is None else ("yes" if goal else "<span class='warn'>no</span>")]
+        out.append("<tr>" + "".join(f"<td class='l'>{c}</td>" if i < 2 else f"<td>{c}</td>"
+                                    for i, c in enumerate(cells)) + "</tr>")
+    out.append("</table>")
+    return "\n".join(out)
+
+
 def _figures(folder, doc, include=None, exclude=()):
     """The PNG figures of ``doc``, embedded; only stems starting with one of ``include`` (default all)."""
     out, missing = [], []
@@ -211,6 +259,26 @@ def _figures(folder, doc, include=None, exclude=()):
     return "\n".join(out) or "<p>No figures.</p>"
 
 
+def _scored_with(doc) -> str:
+    """Which task model scored the tables, per task: the sentence shown beside each table."""
+    from ..success.task_models import describe_estimator
+
+    used = doc.get("scored_with")
+    if used is None:
+        return ("<p class='scored-with'>Scored with: not recorded (an evaluation written before the choice of "
+                "task model existed: the dataset's only model, the paper's).</p>")
+    choice = (doc.get("parameters") or {}).get("task_model", "default")
+    if not used:
+        return (f"<p class='scored-with'>Scored with: no task model (<code>--task-model {escape(str(choice))}"
+                "</code>).</p>")
+    parts = []
+    for task, u in sorted(used.items()):
+        file = f" (<code>{escape(str(u['file']))}</code>)" if u.get("file") else ""
+        parts.append(f"{escape(str(task))}: {escape(describe_estimator(u.get('estimator')))}{file}")
+    return (f"<p class='scored-with'>Scored with the <b>{escape(str(choice))}</b> task models "
+            f"(<code>--task-model {escape(str(choice))}</code>): " + "; ".join(parts) + ".</p>")
+
+
 def _validation_line(task, ctl) -> str:
     """How far a task model is validated by its controlled experiment (paper Fig. 1), in one sentence."""
     if not ctl or ctl.get("max_mae") is None:
@@ -223,6 +291,19 @@ def _validation_line(task, ctl) -> str:
             f"per-axis mean |p − rate| {ctl['max_mae']:.2f}"
             + ("" if inside is None else f", p inside the rate's 95% interval at {inside:.0%} of the points")
             + verdict + ".")
+
+
+def _offaxis_line(task, m) -> str:
+    """The scoring model on the task's held-out off-axis points, in one sentence ("" without them)."""
+    if not m or m.get("brier") is None:
+        return ""
+    gap = m.get("max_bin_gap")
+    paper = (m.get("paper") or {}).get("brier")
+    return (f"<br>On {_fmt(m.get('points'))} held-out off-axis points ({escape(str(m.get('file')))}): "
+            f"mean |p − rate| {m['mean_abs_error']:.2f}, Brier {m['brier']:.4f}"
+            + ("" if paper is None else f" (the paper's model {paper:.4f})")
+            + f" against {m['brier_baseline']:.4f} for a constant rate"
+            + ("" if gap is None else f", largest gap in a bin of p {gap:.2f}") + ".")
 
 
 def _ranking_line(rank) -> str:
@@ -293,7 +374,8 @@ def _answer(doc) -> str:
             html.append(f"<tr><td>{i}</td><td class='l'>{escape(str(a.get('method')))}</td><td>{_fmt(a.get('n'))}</td>"
                         f"<td>{_ci(a, 'avg_p')}</td>{cells}</tr>")
         html.append("</table>")
-        html.append(f"<p>{_validation_line(task, ctl.get(task))}<br>"
+        offaxis = _offaxis_line(task, (doc.get("offaxis") or {}).get(task))
+        html.append(f"<p>{_validation_line(task, ctl.get(task))}{offaxis}<br>"
                     f"{_ranking_line(ranking.get(task) if executed else None)}</p>")
     return "\n".join(html)
 
@@ -386,6 +468,7 @@ def render_report(folder, title=None) -> str:
               ) if provisional else ""
     notes_html = ("<h2>Notes</h2><ul>" + "".join(f"<li class='warn'>{escape(str(n))}</li>" for n in notes)
                   + "</ul>") if notes else ""
+    scored_with = _scored_with(doc)
     body = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8">
 <meta name="viewport" content="width=device-width, initial-scale=1">
@@ -397,16 +480,22 @@ def render_report(folder, title=None) -> str:
 "Object Pose Estimation in Robotics Revisited", Sec. 4), beside ADC. Created {escape(str(doc.get('created', '')))}.</p>
 {banner}
 <h2>What the robot achieves</h2>
+{scored_with}
 <div id="answer">{_answer(doc)}</div>
 <h2>Table: comparison of pose estimation methods</h2>
 <p>single: one object in the scene; multi: several objects (clutter); occ: several objects and occlusion;
 all: every test instance. A missing or failed estimate counts as p = 0; ADC averages go over the estimated
 instances.</p>
+{scored_with}
 <div id="paper-table">{_paper_table(doc)}</div>
 <h2>Aggregates with bootstrap 95% intervals</h2>
+{scored_with}
 {_aggregate_table(doc)}
 <h2>Task models against controlled experiments</h2>
+{scored_with}
 {_controlled_table(doc)}
+<h2>Task models against held-out off-axis points</h2>
+{_offaxis_table(doc)}
 {_truth_details(folder, doc)}
 <h2>Figures</h2>
 {_figures(folder, doc, exclude=_TRUTH_FIGURES if doc.get("truth") else ())}

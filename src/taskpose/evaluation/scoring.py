@@ -73,13 +73,16 @@ class EvaluationContext:
     dataset : a ``BopDataset`` (``targets``, ``gt``, ``camera``, ``model_mesh``,
         ``model_cloud``, ``model_info``, ``tasks``, ``task_model``)
     models : dict task name -> object with ``predict_proba``, optional; missing
-        ones are loaded with ``SuccessModel.load(dataset.task_model(name))``
+        ones are loaded with ``load_task_model(dataset.task_model(name, which=task_model))``
     model_points : "cloud" or "vertices"
         The model points M of ADC and the BOP errors: the model cloud (the
         paper's M: the fused reconstruction, or points sampled evenly on the
         mesh), or the mesh vertices (what the BOP toolkit uses; gives its
         numbers on BOP datasets whose meshes are dense).
     max_points : int or None, at most this many points (a seeded subsample; None: all)
+    task_model : which of the dataset's task models scores: "default" (the dataset's default),
+        "paper" (the paper's Nadaraya-Watson) or an estimator's name ("nw", "boundary"); see
+        ``taskpose.success.TASK_MODEL_CHOICES``
     """
 
     dataset: object
@@ -87,11 +90,20 @@ class EvaluationContext:
     model_points: str = "cloud"
     max_points: int | None = 5000
     seed: int = 0
+    task_model: str = "default"
 
     def __post_init__(self):
+        from ..errors import InputError
+        from ..success import TASK_MODEL_CHOICES
+
         if self.model_points not in ("cloud", "vertices"):
             raise ValueError(f"model_points must be 'cloud' or 'vertices', got {self.model_points!r}")
+        if self.task_model not in TASK_MODEL_CHOICES:
+            raise InputError(f"unknown task model {self.task_model!r}; choose one of {', '.join(TASK_MODEL_CHOICES)}",
+                             field="task_model")
         self._points, self._syms, self._models, self._tasks = {}, {}, dict(self.models or {}), None
+        self._given = set(self._models)
+        self._paths = {}
         self.model_errors, self.model_notes = {}, {}
 
     def tasks(self) -> dict:
@@ -127,14 +139,46 @@ class EvaluationContext:
         same = [t for t in tasks.values() if int(t.obj_id) == int(target.obj_id)]
         return same[0] if len(same) == 1 else None
 
+    def model_path(self, task_name):
+        """The file of the task model chosen by ``task_model`` (the dataset's ``task_model``), cached."""
+        from pathlib import Path
+
+        if task_name not in self._paths:
+            # "default" asks as every dataset-like object can answer: by name alone
+            path = (self.dataset.task_model(task_name) if self.task_model == "default"
+                    else self.dataset.task_model(task_name, which=self.task_model))
+            self._paths[task_name] = Path(path)
+        return self._paths[task_name]
+
+    def scored_with(self) -> dict:
+        """Per task whose model was used: the choice, the estimator, its format and file.
+
+        {task: {"choice", "estimator" ("nw", "boundary"; a given object's class name otherwise),
+        "format", "file", "sha256"}}; "file" and "sha256" are None for a model given as an object.
+        """
+        from ..files import sha256_file
+        from ..success.task_models import estimator_of
+
+        out = {}
+        for name, model in sorted(self._models.items()):
+            if model is None:
+                continue
+            meta = getattr(model, "metadata_", None) or {}
+            rec = {"choice": "given" if name in self._given else self.task_model,
+                   "estimator": estimator_of(model) or type(model).__name__, "format": meta.get("format"),
+                   "file": None, "sha256": None}
+            if name not in self._given and name in self._paths:
+                rec["file"], rec["sha256"] = self._paths[name].name, sha256_file(self._paths[name])
+            out[name] = rec
+        return out
+
     def model(self, task_name):
         """The task model (``predict_proba``), or None with the reason kept in ``model_errors``."""
         if task_name not in self._models:
             try:
-                path = self.dataset.task_model(task_name)
-                from ..success import SuccessModel
+                from ..success import load_task_model
 
-                self._models[task_name] = SuccessModel.load(path)
+                self._models[task_name] = load_task_model(self.model_path(task_name))
             except Exception as exc:  # reported per row, never fatal
                 self._models[task_name] = None
                 self.model_errors[task_name] = f"{type(exc).__name__}: {exc}"

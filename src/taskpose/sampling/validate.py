@@ -129,7 +129,8 @@ def validate(task, model, *, trials: int = 10, points: int = 9, seed: int = 0, s
     Parameters
     ----------
     task : Task or name / path
-    model : a fitted model with ``predict_proba((M, 6)) -> (M,)`` (a ``SuccessModel``), or its .npz path
+    model : a fitted model with ``predict_proba((M, 6)) -> (M,)``, or its .npz path (any task model:
+        ``taskpose.success.load_task_model``)
     trials : int, valid attempts per grid point (the paper: 10)
     points : int, grid points per axis through the limits (0 is added when missing)
     seed : int; setup, setup_options : as ``collect_samples``
@@ -143,9 +144,9 @@ def validate(task, model, *, trials: int = 10, points: int = 9, seed: int = 0, s
     if trials < 1:
         raise InputError(f"need at least 1 trial per point, got {trials}", field="trials")
     if isinstance(model, (str, Path)):
-        from ..success import SuccessModel
+        from ..success import load_task_model
 
-        model = SuccessModel.load(model)
+        model = load_task_model(model)
     options = _options_tuple(setup_options)
     local = _cached_setup(task, setup, options)
     T = tuple(float(v) for v in teach(local, seed).ravel())

@@ -53,7 +53,6 @@ use one), and costs on Tasks 3 and 4 at three starts.
 """
 from __future__ import annotations
 
-import json
 import time
 import warnings
 from pathlib import Path
@@ -63,6 +62,7 @@ from scipy.special import expit, log_expit
 
 from .. import __version__
 from ..errors import InputError
+from ..inputs import parse_json
 from .model import (P_CLIP, _check_limits_any, _read_members, check_labels, check_theta, model_metadata,
                     save_model_file)
 
@@ -451,10 +451,11 @@ class BoundaryModel:
         if version > FORMAT_VERSION or version < 1:
             raise InputError(f"model format version {version}; this taskpose ({__version__}) reads "
                              f"versions 1..{FORMAT_VERSION}", path=path, field="format_version")
-        try:
-            meta = json.loads(str(arrays["metadata"]))
-        except json.JSONDecodeError as exc:
-            raise InputError(f"metadata is not valid JSON: {exc}", path=path, field="metadata") from None
+        meta = parse_json(str(arrays["metadata"]), path)  # bounded depth; malformed JSON is an InputError
+        if not isinstance(meta, dict) or not isinstance(meta.get("options", {}), dict) \
+                or not isinstance(meta.get("fit", {}), dict):
+            raise InputError("metadata must be a JSON object (with objects for options and fit)", path=path,
+                             field="metadata")
         structure = np.asarray(arrays["structure"])
         if structure.shape != (2,) or np.any(structure < 0):
             raise InputError(f"structure: expected [faces, stars], got {structure.tolist()}", path=path,
