@@ -4,7 +4,8 @@ For each task: Algorithm 1 attempts (``run_attempt``: the marker rendered and
 detected at DetectMarker and at the installed pose, the whole program, the
 checks) at displacements drawn uniformly within the task's limits, on one
 core, first in the slides cell (the baseline, ``arm="slides"``), then in the
-UR5 cell with the same displacements and attempt seeds. Printed per task:
+UR5 cell (cell 3: the D415 at 1280 x 720, its hand-eye calibrated at construction, outside
+the timing; version-2 parts unless ``--parts-version 1``) with the same displacements and attempt seeds. Printed per task:
 attempts per second of each, the ratio UR5 / slides, the simulated seconds
 per attempt of each (the UR5's program is longer: its moves are capped at
 the joint acceleration), the wall time per simulated second, and successes.
@@ -25,9 +26,10 @@ from taskpose.sim import make_setup
 from taskpose.tasks import load_task
 
 
-def run(name, arm, thetas, render):
+def run(name, arm, thetas, render, parts_version=1):
     """(attempts/s, simulated s per attempt, successes) of ``len(thetas)`` attempts on one core."""
-    cell = make_setup(load_task(name), arm=arm, render=render)
+    extra = {"parts_version": parts_version} if arm == "ur5" else {}
+    cell = make_setup(load_task(name), arm=arm, render=render, **extra)
     T_mg = teach_marker_grasp(cell, np.random.default_rng(0))
     ok, sim = 0, 0.0
     t = time.perf_counter()
@@ -45,6 +47,7 @@ def main(argv=None):
     ap.add_argument("--attempts", type=int, default=10)
     ap.add_argument("--tasks", default="task1,task2,task3,task4")
     ap.add_argument("--no-render", action="store_true", help="exact marker poses (the physics and program only)")
+    ap.add_argument("--parts-version", type=int, default=2, help="the UR5 cell's parts (the slides have version 1)")
     args = ap.parse_args(argv)
     render = not args.no_render
     print(f"{'task':6} {'slides att/s':>12} {'ur5 att/s':>10} {'ratio':>6} {'slides sim s':>12} {'ur5 sim s':>10} "
@@ -54,7 +57,7 @@ def main(argv=None):
         rng = np.random.default_rng(1)
         limits = load_task(name).limits
         thetas = [sample_displacement(limits, rng) for _ in range(args.attempts)]
-        res = {arm: run(name, arm, thetas, render) for arm in ("slides", "ur5")}
+        res = {arm: run(name, arm, thetas, render, args.parts_version) for arm in ("slides", "ur5")}
         for arm in rates:
             rates[arm].append(res[arm][0])
         (rs, ss, oks), (ru, su, oku) = res["slides"], res["ur5"]

@@ -45,6 +45,10 @@ __all__ = ["CellLayout", "cell_layout", "build_xml", "compile_model", "MARKER_TE
            "T_FLANGE_HAND", "ur5_base_pose", "ur5_home", "ur5_controller_xml"]
 
 MARKER_TEXTURE_PIXELS = 256
+#: The UR5 cell's marker texture: at 0.2 m the D415 sees 0.22 mm per pixel, about one texel of a
+#: 256-pixel texture, whose edges then alias (detected tilts off by up to 0.06 degrees, varying
+#: with where the marker lands in the image); 1024 texels per side keep the texture minified.
+MARKER_TEXTURE_PIXELS_UR5 = 1024
 
 # Contact settings (DESIGN.md: stiff, penetration 0.02-0.1 mm at 20-160 N)
 _SOLREF_HARD = "0.002 1"
@@ -249,7 +253,8 @@ def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides",
 
     # marker texture (with its white quiet zone)
     spec = MarkerSpec(marker_id=layout.marker_id, size=layout.marker_size, quiet_zone=layout.marker_quiet)
-    img = marker_image(spec, pixels=MARKER_TEXTURE_PIXELS)
+    tex_px = MARKER_TEXTURE_PIXELS_UR5 if arm == "ur5" else MARKER_TEXTURE_PIXELS
+    img = marker_image(spec, pixels=tex_px)
     ok, png = cv2.imencode(".png", np.dstack([img] * 3))
     files["marker.png"] = png.tobytes()
     assets.append('<texture name="marker" type="2d" file="marker.png"/>')
@@ -271,7 +276,7 @@ def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides",
                    'friction="0.25 0.005 0.0001" density="0" priority="1"/>' for k, p in enumerate(feet)]
     # the slides cell keeps its nominal plate (the shipped data were sampled with it; its black
     # square is 0.18 % small, a 0.18 mm depth bias at 0.1 m); the UR5 cell's is exact
-    half_tex = 0.5 * (texture_side(spec, MARKER_TEXTURE_PIXELS) if arm == "ur5" else texture_side(spec))
+    half_tex = 0.5 * (texture_side(spec, tex_px) if arm == "ur5" else texture_side(spec))
     mass = part_mass(part, parts_version)
     mesh = part_mesh(part, parts_version)
     com = mesh.center_mass
