@@ -240,3 +240,115 @@ def test_two_workers_build_the_same_dataset(clean, task_models, tmp_path):
         assert (out / f.relative_to(clean)).read_bytes() == f.read_bytes(), f.name
     for f in sorted((clean / "models_reconstructed").glob("*.ply")):
         assert (out / f.relative_to(clean)).read_bytes() == f.read_bytes()
+
+
+# --- parts version ----------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def v2(tmp_path_factory, task_models):
+    """Motor cap 1 and the faceplate in version 2 (issue 16's one-sided features), noiseless."""
+    out = tmp_path_factory.mktemp("v2")
+    build_dataset(out, images_per_setting=1, seed=5, workers=1, parts=["motor_cap_1", PART], model_views=6,
+                  settings=("single", "multi"), noise=NOISELESS, task_models=task_models, progress=False,
+                  log=lambda *a: None, parts_version=2)
+    return out
+
+
+def _is_symmetry(mesh, S, tol=2e-4):
+    """Whether S maps the mesh's surface onto itself (its sampled points stay within ``tol`` of it)."""
+    from taskpose.dataset.bop import sample_mesh_cloud
+
+    pts = sample_mesh_cloud(mesh.vertices, mesh.faces, spacing=2e-3, seed=1).points
+    return float(_mesh_distance(mesh, pts @ S[:3, :3].T + S[:3, 3]).max()) < tol
+
+
+def test_parts_version_2_is_recorded_and_used_for_models_scenes_and_symmetries(v2, clean):
+    from taskpose.dataset.build import dataset_parts_version
+    from taskpose.parts import feature_mesh
+
+    info = json.loads((v2 / "dataset_info.json").read_text())
+    assert info["parts_version"] == 2 and info["config"]["parts_version"] == 2
+    assert dataset_parts_version(v2) == 2 and dataset_parts_version(clean) == 1
+    ds = load_dataset(v2)
+    # the models are version 2's meshes (the features add volume; the faceplate is unchanged)
+    for obj_id, name in ((1, "motor_cap_1"), (4, PART)):
+        m = ds.model_mesh(obj_id)
+        assert m.volume == pytest.approx(part_mesh(name, 2).volume, rel=1e-6)
+    assert ds.model_mesh(1).volume > part_mesh("motor_cap_1", 1).volume * 1.05
+    assert np.median(_mesh_distance(ds.model_mesh(1), ds.model_cloud(1).points)) < 1e-3  # the fused cloud too
+    # the rendered scenes show version 2: the GT-placed v2 mesh explains the depth, and some of the
+    # observed points lie on the features, where version 1 has nothing
+    features = feature_mesh("motor_cap_1")
+    for t in ds.targets():
+        med, n = _median_distance_to_model(ds, t)
+        assert med < 1e-4
+        if t.obj_id == 1 and t.setting == "single":
+            gts = ds.gt(t.scene_id, t.im_id)
+            cloud = ds.scene_cloud(t.scene_id, t.im_id, mask=ds.mask_visib(t.scene_id, t.im_id, 0))
+            T = gts[0].T_sensor_model
+            p_model = (cloud.points - T[:3, 3]) @ T[:3, :3]
+            # points on the features that version 1's surface is more than 2 mm from
+            on_features = int(((_mesh_distance(features, p_model) < 3e-4)
+                               & (_mesh_distance(part_mesh("motor_cap_1", 1), p_model) > 2e-3)).sum())
+            assert on_features > 100, on_features
+            # a part resting on the table: its lowest point at z = 0 (stable poses of the v2 mesh)
+            cam = json.loads((v2 / "test" / f"{t.scene_id:06d}" / "scene_camera.json").read_text())[str(t.im_id)]
+            T_cw = np.eye(4)
+            T_cw[:3, :3] = np.reshape(cam["cam_R_w2c"], (3, 3))
+            T_cw[:3, 3] = np.asarray(cam["cam_t_w2c"]) * 1e-3
+            z = trimesh.transform_points(ds.model_mesh(1).vertices, np.linalg.inv(T_cw) @ T)[:, 2]
+            assert z.min() == pytest.approx(0.0, abs=1e-6)
+    # models_info: only the symmetries the geometry has; each listed one is one, the half turns of
+    # motor cap 1 are not (independent of the symmetry finder: surface distances of the moved mesh)
+    assert len(ds.model_info(1)["symmetries_discrete"]) == 0
+    from taskpose.estimators.verify import rotation_about
+
+    m1 = ds.model_mesh(1)
+    centre = 0.5 * (m1.bounds[0] + m1.bounds[1])
+    for axis in np.eye(3):
+        assert not _is_symmetry(m1, rotation_about(axis, np.pi, centre), tol=1.5e-3)
+    sym = ds.model_info(4)["symmetries_discrete"]
+    assert len(sym) == 1 and _is_symmetry(ds.model_mesh(4), sym[0])
+
+
+def test_parts_version_must_match_to_resume_and_old_builds_are_version_1(clean, task_models, tmp_path):
+    from taskpose.dataset.build import dataset_parts_version
+    from taskpose.errors import InputError
+
+    out = tmp_path / "old"
+    shutil.copytree(clean, out)
+    # a build made before versions existed: no parts_version anywhere; it is version 1 and is reused
+    for f in (out / "dataset_info.json", out / ".build" / "config.json"):
+        doc = json.loads(f.read_text())
+        doc.pop("parts_version", None)
+        doc.get("config", {}).pop("parts_version", None)
+        f.write_text(json.dumps(doc))
+    assert dataset_parts_version(out) == 1
+    messages = []
+    kw = dict(images_per_setting=1, seed=5, workers=1, parts=[PART, "motor_cap_1"], model_views=6,
+              noise=NOISELESS, task_models=task_models, progress=False)
+    build_dataset(out, log=messages.append, **kw)
+    assert "reusing" in messages[0]
+    (out / "dataset_info.json").unlink()
+    with pytest.raises(InputError, match="another configuration"):
+        build_dataset(out, log=lambda *a: None, parts_version=2, **kw)
+    with pytest.raises(InputError, match="unknown parts version"):
+        build_dataset(tmp_path / "bad", log=lambda *a: None, parts_version=3, **kw)
+    (out / "dataset_info.json").write_text(json.dumps({"config": {}, "parts_version": 7}))
+    with pytest.raises(InputError, match="unknown parts version 7"):
+        dataset_parts_version(out)
+    assert dataset_parts_version(tmp_path / "no_dataset") is None
+
+
+def test_cli_build_parts_version(tmp_path, task_models, capsys):
+    out = tmp_path / "ds"
+    args = ["dataset", "build", "-o", str(out), "--images-per-setting", "1", "--parts", "faceplate",
+            "--model-views", "4", "--workers", "1", "--task-models", str(task_models), "--seed", "3",
+            "--parts-version", "2"]
+    assert main(args) == 0
+    assert "(parts version 2)" in capsys.readouterr().out
+    assert json.loads((out / "dataset_info.json").read_text())["parts_version"] == 2
+    assert main(["dataset", "info", str(out)]) == 0
+    assert "parts version 2" in capsys.readouterr().out
+    assert main(args[:-1] + ["3"]) == 2
+    assert "unknown parts version 3" in capsys.readouterr().err

@@ -20,6 +20,9 @@ def register(subparsers) -> None:
                    help="folder of fitted task models <task>.npz (default: the ones shipped with taskpose)")
     b.add_argument("--parts", default=None, help="comma-separated part names (default: all four)")
     b.add_argument("--model-views", type=int, default=48, help="views fused into each point-cloud model")
+    b.add_argument("--parts-version", type=int, default=None, metavar="V",
+                   help="the parts' geometry (taskpose.parts.catalog: 1, or 2 with the one-sided features); "
+                        "default: the catalog's DEFAULT_PART_VERSION")
     add_executor_args(b)
     b.set_defaults(func=run_build)
 
@@ -43,8 +46,9 @@ def run_build(args) -> int:
     with executor_from_args(args) as executor:
         info = build_dataset(args.out, images_per_setting=args.images_per_setting, seed=args.seed,
                              task_models=args.task_models, parts=parts, model_views=args.model_views,
-                             executor=executor)
+                             executor=executor, parts_version=args.parts_version)
     print(f"dataset: {info['n_images']} images, {info['n_targets']} targets in {args.out}"
+          f" (parts version {info.get('parts_version', 1)})"
           + (f" ({info['build_seconds']} s)" if "build_seconds" in info else ""))
     if info.get("provisional_task_models"):
         print("note: PROVISIONAL task models (synthetic success function): "

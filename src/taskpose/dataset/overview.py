@@ -24,8 +24,10 @@ def summarize(ds) -> dict:
     -------
     dict with: root, objects, scenes, images, targets, per_setting {setting: n}, per_object {obj_id: n},
     visib_fract {setting: {n, min, median, max}} (targets with a known visible fraction),
-    tasks {name: {obj_id, model, provisional}}
+    tasks {name: {obj_id, model, provisional}}, parts_version (a taskpose build's; None for another dataset)
     """
+    from .build import dataset_parts_version
+
     targets = ds.targets()
     per_setting = Counter(t.setting or "unknown" for t in targets)
     per_object = Counter(t.obj_id for t in targets)
@@ -56,7 +58,7 @@ def summarize(ds) -> dict:
         "per_object": {int(k): v for k, v in sorted(per_object.items())},
         "visib_fract": {s: {"n": len(v), "min": float(np.min(v)), "median": float(np.median(v)),
                             "max": float(np.max(v))} for s, v in visib.items()},
-        "tasks": tasks,
+        "tasks": tasks, "parts_version": dataset_parts_version(ds.root),
     }
 
 
@@ -64,6 +66,8 @@ def format_summary(s: dict) -> str:
     """The summary as readable text."""
     lines = [f"dataset {s['root']}",
              f"  objects {s['objects']}, {s['scenes']} scenes, {s['images']} images, {s['targets']} targets"]
+    if s.get("parts_version") is not None:
+        lines.append(f"  parts version {s['parts_version']} (taskpose.parts.catalog)")
     lines.append("  targets per setting: " + ", ".join(f"{k} {v}" for k, v in s["per_setting"].items()))
     lines.append("  targets per object:  " + ", ".join(f"obj {k}: {v}" for k, v in s["per_object"].items()))
     for setting, v in s["visib_fract"].items():
