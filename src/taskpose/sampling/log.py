@@ -265,7 +265,8 @@ def _open_locked(path: Path, meta: dict, resume: bool, lock: contextlib.ExitStac
     contents = read_log(path)
     if contents.legacy:
         raise InputError("a log without the diag column (an older format): start a new log", path=path)
-    for key in RESUME_KEYS:
+    # a design's own parameters (``design_*``, the active design's) must agree as well
+    for key in RESUME_KEYS + tuple(k for k in meta if k.startswith("design_")):
         if key == "sampling_sha256" and key not in contents.meta:
             key = "task_sha256"
         have, want = contents.meta.get(key, RESUME_DEFAULTS.get(key)), str(meta.get(key, RESUME_DEFAULTS.get(key)))

@@ -21,6 +21,7 @@ import numpy as np
 from ..errors import InputError
 from ..parallel import item_rng, make_executor, progress_bar
 from ..tasks import Task, load_task
+from .active import ActiveDesign, ActiveSampler
 from .log import SampleLog, open_log, run_metadata
 from .procedure import DESIGNS, TEACH_INDEX, Attempt, MarkerNotSeen, attempt, sample_displacement, teach_marker_grasp
 from .setup import Setup
@@ -164,8 +165,8 @@ _DESIGN_STREAM = 1
 
 
 def collect_samples(task, n: int, out, *, seed: int = 0, setup: str = "sim", setup_options=None,
-                    design: str = "centred", resume: bool = False, executor=None, workers: int | None = 1,
-                    progress: bool = True) -> SampleLog:
+                    design: str = "centred", active=None, resume: bool = False, executor=None,
+                    workers: int | None = 1, progress: bool = True) -> SampleLog:
     """Algorithm 1 until ``n`` valid samples are in the log ``out``.
 
     Parameters
@@ -177,7 +178,11 @@ def collect_samples(task, n: int, out, *, seed: int = 0, setup: str = "sim", set
     setup : "sim", "scripted" or "module:factory" (see ``make_setup``)
     setup_options : dict of keyword arguments for the setup factory (must be picklable with workers)
     design : SampleRandomDisplacement's design, "centred" (half uniform in the limits, half a
-        normal around the canonical grasp) or "uniform" (see ``sample_displacement``)
+        normal around the canonical grasp), "uniform" (see ``sample_displacement``) or "active"
+        (centred draws, then batches where the current task model is least certain; see
+        ``taskpose.sampling.active``)
+    active : ActiveDesign, the active design's parameters (default ``ActiveDesign()``); only with
+        ``design="active"``; recorded in the log as ``design_*`` lines
     resume : bool, continue an existing log of the same task, seed and setup
     executor : a ``taskpose.parallel`` Executor, else one is made with ``workers``
     progress : bool, show a progress bar (stderr)
@@ -189,12 +194,19 @@ def collect_samples(task, n: int, out, *, seed: int = 0, setup: str = "sim", set
     task = task if isinstance(task, Task) else load_task(task)
     if int(n) < 1:
         raise InputError(f"the number of samples must be >= 1, got {n}", field="n")
-    if design not in DESIGNS:
-        raise InputError(f"unknown sampling design {design!r}; known: {', '.join(DESIGNS)}", field="design")
+    if design not in DESIGNS + ("active",):
+        raise InputError(f"unknown sampling design {design!r}; known: {', '.join(DESIGNS + ('active',))}",
+                         field="design")
+    if active is not None and design != "active":
+        raise InputError(f"active design parameters given for the {design} design", field="design")
+    if design == "active":
+        active = active if active is not None else ActiveDesign()
     options = _options_tuple(setup_options)
     local = _cached_setup(task, setup, options)
     meta = run_metadata(task, local.name, local.version, seed, np.eye(4))
     meta["design"] = design
+    if design == "active":
+        meta.update(active.metadata())
     path = Path(out)
     if resume and path.exists():
         log = open_log(path, meta, resume=True)
@@ -209,40 +221,63 @@ def collect_samples(task, n: int, out, *, seed: int = 0, setup: str = "sim", set
         own = executor is None
         executor = make_executor(workers) if own else executor
         T_flat = tuple(float(v) for v in T_marker_grasp.ravel())
-        jobs = (Job(task, setup, options, T_flat, int(seed), k, design_theta(task.limits, seed, k, design))
-                for k in itertools.count(log.next_index))
         bar = progress_bar(total=n, desc=f"sample {task.name}", unit="sample", initial=log.n_valid) \
             if progress else None
         pending: dict[int, Attempt] = {}
         start, done_here, invalid_run = time.perf_counter(), 0, 0
+        sampler = None
+        if design == "active":
+            sampler = ActiveSampler(task.limits, seed, active,
+                                    lambda k: design_theta(task.limits, seed, k, "centred"))
+            for a in log.attempts:  # a resumed run's batch is recomputed from the logged outcomes
+                sampler.record(a)
 
-        def remaining() -> int:
+        def remaining(cap=None) -> int:
             # attempts still needed at the valid rate seen so far (those finished early excluded)
             rate = log.n_valid / log.next_index if log.next_index else 1.0
-            return int(np.ceil((n - log.n_valid) / max(rate, 0.05))) - len(pending)
+            left = int(np.ceil((n - log.n_valid) / max(rate, 0.05))) - len(pending)
+            return left if cap is None else min(left, cap - log.next_index - len(pending))
 
-        results = run_jobs(executor, jobs, remaining=remaining)
+        def write(results) -> None:
+            nonlocal done_here, invalid_run
+            try:
+                for result in results:
+                    pending[result.index] = result
+                    while log.next_index in pending and log.n_valid < n:
+                        a = pending.pop(log.next_index)
+                        log.append(a)
+                        if sampler is not None:
+                            sampler.record(a)
+                        done_here += 1
+                        invalid_run = 0 if a.valid else invalid_run + 1
+                        if bar is not None:
+                            if a.valid:
+                                bar.update(1)
+                            rate = log.n_success / max(log.n_valid, 1)
+                            bar.set_postfix_str(f"success {rate:.1%}, {done_here / (time.perf_counter() - start):.2f} "
+                                                f"attempts/s, invalid {log.next_index - log.n_valid}", refresh=False)
+                        if invalid_run >= MAX_CONSECUTIVE_INVALID:
+                            raise SamplingError(f"{invalid_run} attempts in a row were invalid (last: {a.reason}); "
+                                                "the cell is not working")
+                    if log.n_valid >= n:
+                        break
+            finally:
+                results.close()
+                pending.clear()
+
         try:
-            for result in results:
-                pending[result.index] = result
-                while log.next_index in pending and log.n_valid < n:
-                    a = pending.pop(log.next_index)
-                    log.append(a)
-                    done_here += 1
-                    invalid_run = 0 if a.valid else invalid_run + 1
-                    if bar is not None:
-                        if a.valid:
-                            bar.update(1)
-                        rate = log.n_success / max(log.n_valid, 1)
-                        bar.set_postfix_str(f"success {rate:.1%}, {done_here / (time.perf_counter() - start):.2f} "
-                                            f"attempts/s, invalid {log.next_index - log.n_valid}", refresh=False)
-                    if invalid_run >= MAX_CONSECUTIVE_INVALID:
-                        raise SamplingError(f"{invalid_run} attempts in a row were invalid (last: {a.reason}); "
-                                            "the cell is not working")
-                if log.n_valid >= n:
-                    break
+            if sampler is None:
+                jobs = (Job(task, setup, options, T_flat, int(seed), k, design_theta(task.limits, seed, k, design))
+                        for k in itertools.count(log.next_index))
+                write(run_jobs(executor, jobs, remaining=remaining))
+            while sampler is not None and log.n_valid < n:
+                # one block at a time: its displacements need the outcomes of every attempt before it
+                k0 = log.next_index
+                _, first, stop = active.block(k0)
+                thetas = sampler.thetas(first, stop)[k0 - first:]
+                jobs = (Job(task, setup, options, T_flat, int(seed), k0 + j, theta) for j, theta in enumerate(thetas))
+                write(run_jobs(executor, jobs, remaining=lambda: remaining(stop)))
         finally:
-            results.close()
             if bar is not None:
                 bar.close()
             if own:

@@ -19,7 +19,7 @@ import numpy as np
 from ..samples import Samples
 from ..tasks import AXES, Task, load_task
 
-__all__ = ["SyntheticSuccess", "region_success", "sample_synthetic", "plot_slices", "demo"]
+__all__ = ["SyntheticSuccess", "region_success", "RegionSuccess", "sample_synthetic", "plot_slices", "demo"]
 
 
 @dataclass(frozen=True)
@@ -76,6 +76,48 @@ def region_success(kind: str, widths, softness: float):
         return 1.0 / (1.0 + np.exp((r - 1.0) / softness))
 
     return p
+
+
+@dataclass(frozen=True)
+class RegionSuccess:
+    """``region_success`` over a task's limits: p(θ) with u = θ in units of the limits on its side of 0.
+
+    u_k = θ_k / hi_k for θ_k >= 0, θ_k / |lo_k| below (as the boundary model scales θ), so a width
+    of 0.85 puts an edge at 0.85 of each limit; p = 0 beyond the limits. Picklable and hashable
+    (tuples only), so a ``ScriptedSetup`` can take it as its ``success`` in worker processes.
+
+    Parameters
+    ----------
+    kind : "product" or "ellipsoid"
+    widths : (6,) float, limit units
+    softness : float, limit units
+    limits : (6, 2) float, m and rad, as nested tuples (``RegionSuccess.over`` converts an array)
+    """
+
+    kind: str
+    widths: tuple
+    softness: float
+    limits: tuple
+
+    @classmethod
+    def over(cls, limits, kind: str, widths, softness: float) -> "RegionSuccess":
+        """The region ``kind`` of ``widths`` and ``softness`` over ``limits`` ((6, 2), or a Task)."""
+        lim = np.asarray(getattr(limits, "limits", limits), dtype=np.float64).reshape(6, 2)
+        region_success(kind, widths, softness)  # checks the kind
+        return cls(kind, tuple(float(w) for w in np.broadcast_to(widths, 6)), float(softness),
+                   tuple(tuple(float(v) for v in row) for row in lim))
+
+    def __call__(self, theta) -> np.ndarray:
+        """p(θ): (..., 6) float (m, rad) -> (...,) float in [0, 1]."""
+        th = np.asarray(theta, dtype=np.float64)
+        flat = th.reshape(-1, 6)
+        lim = np.asarray(self.limits, dtype=np.float64)
+        hi = np.where(lim[:, 1] > 0, lim[:, 1], 1.0)
+        lo = np.where(lim[:, 0] < 0, -lim[:, 0], 1.0)
+        u = np.where(flat >= 0, flat / hi, flat / lo)
+        inside = np.all((flat >= lim[:, 0]) & (flat <= lim[:, 1]), axis=1)
+        p = np.where(inside, region_success(self.kind, self.widths, self.softness)(u), 0.0)
+        return p.reshape(th.shape[:-1])
 
 
 def _limits(task):
