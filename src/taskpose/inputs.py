@@ -56,6 +56,47 @@ def header_entry(line: str):
     return (key.strip(), value.strip()) if sep else None
 
 
+def read_attempt_log(path, columns: tuple, fmt: str, what: str):
+    """The header and the complete rows of an append-only attempt log (``execute``'s, ``validate``'s
+    off-axis one): ``# key: value`` lines, a header row equal to ``columns``, rows of that many cells.
+
+    A last line without its newline is a row torn by a kill: it is not read, and ``end`` (the bytes
+    up to the last newline) says where a resumed log must be cut before appending.
+
+    Returns
+    -------
+    meta : dict of the ``# key: value`` lines; records : list of (line number, {column: cell});
+    end : int, bytes of the complete lines
+
+    Raises
+    ------
+    InputError : naming the file and the line, when the header or a row's cell count is wrong, or
+        the ``format`` line is not ``fmt``
+    """
+    path = Path(path)
+    data = path.read_bytes()
+    end = data.rfind(b"\n") + 1
+    meta, records, header_seen = {}, [], False
+    for number, line in enumerate(decode_text(data[:end], path).splitlines(), 1):
+        if line.startswith("#"):
+            entry = header_entry(line)
+            if entry:
+                meta[entry[0]] = entry[1]
+            continue
+        cells = line.split(",")
+        if not header_seen:
+            if tuple(cells) != tuple(columns):
+                raise InputError(f"expected the header {','.join(columns)}", path=path, row=number)
+            header_seen = True
+            continue
+        if len(cells) != len(columns):
+            raise InputError(f"expected {len(columns)} cells, got {len(cells)}", path=path, row=number)
+        records.append((number, dict(zip(columns, cells))))
+    if meta.get("format") != fmt:
+        raise InputError(f"not a taskpose {what} (format {meta.get('format')!r})", path=path, field="format")
+    return meta, records, end
+
+
 def decode_text(data: bytes, path) -> str:
     """UTF-8 bytes as text (a leading byte-order mark allowed); InputError at the first bad byte."""
     try:

@@ -247,39 +247,20 @@ def _log_line(job: int, row: PlannedRow, trial: int, a) -> str:
 
 
 def _read_log(path: Path):
-    """Header metadata and the complete attempt rows of an execution log (a torn last line is dropped)."""
-    meta, rows = {}, []
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise InputError(f"not UTF-8 text ({exc.reason} at byte {exc.start})", path=path) from None
-    lines = text.split("\n")
-    complete = lines[:-1]  # the part after the last newline is a torn line (or empty)
-    header_seen = False
-    for number, line in enumerate(complete, 1):
-        if line.startswith("#"):
-            entry = header_entry(line)
-            if entry:
-                meta[entry[0]] = entry[1]
-            continue
-        cells = line.split(",")
-        if not header_seen:
-            if tuple(cells) != LOG_COLUMNS:
-                raise InputError(f"expected the header {','.join(LOG_COLUMNS)}", path=path, row=number)
-            header_seen = True
-            continue
-        if len(cells) != len(LOG_COLUMNS):
-            raise InputError(f"expected {len(LOG_COLUMNS)} cells, got {len(cells)}", path=path, row=number)
-        rec = dict(zip(LOG_COLUMNS, cells))
+    """Header metadata, the complete attempt rows of an execution log and the byte length up to its
+    last whole line (a torn last line is not read)."""
+    from ..inputs import read_attempt_log
+
+    meta, records, end = read_attempt_log(path, LOG_COLUMNS, EXECUTION_LOG_FORMAT, "execution log")
+    rows = []
+    for number, rec in records:
         try:
             rows.append({"job": int(rec["job"]), "key": (rec["method"], int(rec["scene_id"]), int(rec["im_id"]),
                                                          int(rec["obj_id"]), int(rec["slot"])),
                          "trial": int(rec["trial"]), "y": int(rec["y"]), "valid": rec["status"] == "valid"})
         except ValueError as exc:
             raise InputError(f"bad attempt row: {exc}", path=path, row=number) from None
-    if meta.get("format") != EXECUTION_LOG_FORMAT:
-        raise InputError(f"not a taskpose execution log (format {meta.get('format')!r})", path=path)
-    return meta, rows
+    return meta, rows, end
 
 
 def _round_jobs(rows, trials: int, outcomes: dict, round_index: int):
@@ -402,12 +383,15 @@ def _open_log(log_path: Path, meta: dict, tasks: dict, setup: str, options: tupl
     meta : the log's header; logged : its attempt rows; T_flat : task -> T_marker_grasp (16 floats)
     """
     if log_path.is_file() and log_path.stat().st_size > 0:
-        old, logged = _read_log(log_path)
+        old, logged, end = _read_log(log_path)
         differ = [k for k in RESUME_KEYS if old.get(k) != meta[k]]
         if differ:
             raise InputError("already holds an execution of other results or parameters ("
                              + ", ".join(f"{k}: {old.get(k)!r} there, {meta[k]!r} now" for k in differ)
                              + "); choose another output folder", path=log_path)
+        if end < log_path.stat().st_size:
+            with open(log_path, "r+b") as fh:  # the partial row of a killed run: cut, it is run again
+                fh.truncate(end)
         return old, logged, {name: tuple(float(v) for v in old[f"T_marker_grasp.{name}"].split()) for name in tasks}
     meta = dict(meta)
     for name, (T, cell_name, version) in _teach_all(tasks, setup, options, seed).items():

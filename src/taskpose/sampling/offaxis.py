@@ -217,24 +217,11 @@ def _fmt(v) -> str:
 # ---------------------------------------------------------------------------------------------- the log
 def _read_log(path: Path):
     """Header and complete attempt rows of an off-axis log; the byte length up to its last whole line."""
-    data = path.read_bytes()
-    end = data.rfind(b"\n") + 1  # after the last newline: a torn line (a kill mid-write), never read
-    meta, rows, header_seen = {}, [], False
-    for number, line in enumerate(decode_text(data[:end], path).splitlines(), 1):
-        if line.startswith("#"):
-            entry = header_entry(line)
-            if entry:
-                meta[entry[0]] = entry[1]
-            continue
-        cells = line.split(",")
-        if not header_seen:
-            if tuple(cells) != LOG_COLUMNS:
-                raise InputError(f"expected the header {','.join(LOG_COLUMNS)}", path=path, row=number)
-            header_seen = True
-            continue
-        if len(cells) != len(LOG_COLUMNS):
-            raise InputError(f"expected {len(LOG_COLUMNS)} cells, got {len(cells)}", path=path, row=number)
-        rec = dict(zip(LOG_COLUMNS, cells))
+    from ..inputs import read_attempt_log
+
+    meta, records, end = read_attempt_log(path, LOG_COLUMNS, LOG_FORMAT, "off-axis log")
+    rows = []
+    for number, rec in records:
         try:
             rows.append({"job": int(rec["job"]), "point": int(rec["point"]), "trial": int(rec["trial"]),
                          "y": int(rec["y"]), "valid": rec["status"] == "valid"})
@@ -242,8 +229,6 @@ def _read_log(path: Path):
             raise InputError(f"bad attempt row: {exc}", path=path, row=number) from None
         if rows[-1]["y"] not in (0, 1) or rec["status"] not in ("valid", "invalid"):
             raise InputError("y must be 0 or 1 and status valid or invalid", path=path, row=number)
-    if meta.get("format") != LOG_FORMAT:
-        raise InputError(f"not a taskpose off-axis log (format {meta.get('format')!r})", path=path, field="format")
     return meta, rows, end
 
 
