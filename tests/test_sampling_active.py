@@ -11,7 +11,7 @@ import pytest
 
 from taskpose.cli import main
 from taskpose.errors import InputError
-from taskpose.sampling.active import ActiveDesign, ActiveSampler
+from taskpose.sampling.active import ActiveDesign, log_p_gradient, variance_reducing_batch
 from taskpose.sampling.log import read_log
 from taskpose.sampling.procedure import sample_displacement
 from taskpose.sampling.runner import _SETUPS, collect_samples, design_theta
@@ -63,6 +63,12 @@ def test_bad_parameters_are_input_errors(kw, field):
     assert err.value.field == field
 
 
+def test_the_command_states_the_library_defaults():
+    from taskpose.cli.sample import _ACTIVE
+
+    assert _ACTIVE == {k: getattr(ActiveDesign(), k) for k in _ACTIVE}
+
+
 def test_design_parameters_only_with_the_active_design(tmp_path):
     with pytest.raises(InputError, match="centred"):
         collect_samples(TASK1, 5, tmp_path / "s.csv", setup="scripted", design="centred", active=SMALL,
@@ -70,6 +76,87 @@ def test_design_parameters_only_with_the_active_design(tmp_path):
     code = main(["sample", "--task", "task1", "-n", "5", "-o", str(tmp_path / "t.csv"), "--setup", "scripted",
                  "--batch", "10"])
     assert code == 2 and not (tmp_path / "t.csv").exists()
+
+
+# ------------------------------------------------------------------ the proposals
+@pytest.fixture(scope="module")
+def fitted():
+    """A boundary model on 400 centred draws of the steep box on task 3, its data and a pool."""
+    truth = RegionSuccess.over(TASK3, *STEEP)
+    rng = np.random.default_rng(8)
+    theta = np.array([sample_displacement(TASK3.limits, rng, "centred") for _ in range(400)])
+    y = (rng.random(400) < truth(theta)).astype(np.int8)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        model = BoundaryModel(limits=TASK3.limits, n_starts=1, random_state=0).fit(theta, y)
+    pool = np.array([sample_displacement(TASK3.limits, rng, "centred") for _ in range(60)])
+    return model, theta, pool
+
+
+def test_log_p_gradient_is_the_finite_difference(fitted):
+    model, theta, _ = fitted
+    p, grad = log_p_gradient(model, theta[:50])
+    assert np.allclose(p, model.predict_proba(theta[:50]))
+    x0, h = model.params_.copy(), 1e-6
+    probe = BoundaryModel(limits=TASK3.limits)
+    probe.limits_ = model.limits_
+    numeric = np.empty_like(grad)
+    for i in range(x0.size):
+        logs = []
+        for sign in (1, -1):
+            x = x0.copy()
+            x[i] += sign * h
+            probe._set_params(x)
+            logs.append(np.log(probe.predict_proba(theta[:50])))
+        numeric[:, i] = (logs[0] - logs[1]) / (2 * h)
+    assert np.allclose(grad, numeric, rtol=1e-5, atol=1e-7)
+
+
+def _criterion(model, theta_data, pool, extra):
+    """tr(I⁻¹ A) recomputed from scratch with the attempts ``extra`` (pool indices) added to the data."""
+    from taskpose.sampling import active
+
+    lim = model.limits_
+    def rows(th, w=1.0):
+        p, g = log_p_gradient(model, th)
+        pc = np.clip(p, 1e-9, 1 - 1e-9)
+        return g * np.sqrt(w * pc / (1 - pc))[:, None]
+    V = rows(np.vstack([theta_data, pool[extra]]) if extra else theta_data)
+    info = V.T @ V
+    pts = np.array([np.eye(6)[k] * v for k in range(6) for v in lim[k]])
+    Vl = rows(pts, model.limit_trials)
+    info += Vl.T @ Vl
+    F = model.alpha_.size
+    info[np.arange(F, 7 * F), np.arange(F, 7 * F)] += 2 * model.penalty
+    base = V[:len(theta_data)].T @ V[:len(theta_data)] + Vl.T @ Vl
+    base[np.arange(F, 7 * F), np.arange(F, 7 * F)] += 2 * model.penalty
+    info += np.eye(len(info)) * (active.RIDGE * np.trace(base) / len(info) + 1e-12)
+    grid = np.vstack([np.outer(np.linspace(lim[k, 0], lim[k, 1], active.AXIS_POINTS), np.eye(6)[k])
+                      for k in range(6)])
+    A = 0
+    for pts_, w in ((pool, 1 - active.AXIS_SHARE), (grid, active.AXIS_SHARE)):
+        p, g = log_p_gradient(model, pts_)
+        D = g * p[:, None]
+        A = A + w * D.T @ D / len(pts_)
+    return float(np.trace(np.linalg.solve(info, A)))
+
+
+def test_each_pick_is_the_one_that_lowers_the_variance_most(fitted):
+    """The rank-one updates against the criterion recomputed from scratch: the same greedy picks."""
+    model, theta, pool = fitted
+    picks = variance_reducing_batch(model, theta, pool, 4)
+    assert len(set(picks)) == 4
+    chosen = []
+    for step in range(4):
+        scores = [_criterion(model, theta, pool, chosen + [c]) if c not in chosen else np.inf
+                  for c in range(len(pool))]
+        chosen.append(int(np.argmin(scores)))
+        assert chosen[-1] == picks[step], step
+    # and the batch beats random batches of the same size
+    rng = np.random.default_rng(0)
+    best = _criterion(model, theta, pool, picks)
+    assert all(best < _criterion(model, theta, pool, list(rng.choice(len(pool), 4, replace=False)))
+               for _ in range(10))
 
 
 # ------------------------------------------------------------------ what a run holds
@@ -200,8 +287,9 @@ def test_invalid_attempts_keep_their_slots(tmp_path):
     assert same[:SMALL.warm_start].all() and same[SMALL.warm_start:SMALL.warm_start + 20].sum() == 5
 
 
-def test_kill_and_resume_via_the_command(tmp_path):
+def test_kill_and_resume_via_the_command(tmp_path, monkeypatch):
     """A run killed at a random point and resumed in another process: the uninterrupted run's log."""
+    monkeypatch.setenv("TASKPOSE_PROGRESS", "0")
     path = tmp_path / "s.csv"
     args = ["sample", "--task", "task2", "-o", str(path), "--setup", "scripted", "--workers", "1", "--seed", "7",
             "--design", "active", "--warm-start", "60", "--batch", "30"]

@@ -43,8 +43,8 @@ import numpy as np
 from ..errors import InputError
 from .procedure import sample_displacement
 
-__all__ = ["ActiveDesign", "ActiveSampler", "DESIGN_VERSION", "MODEL_OPTIONS", "log_p_gradient",
-           "variance_reducing_batch"]
+__all__ = ["ActiveDesign", "ActiveSampler", "DESIGN_VERSION", "MODEL_OPTIONS", "log_p_gradient", "information_rows",
+           "information_matrix", "target_matrix", "variance_reducing_batch"]
 
 #: Version of the proposal rule, in the log's metadata: a log is resumed only by the rule that wrote it.
 DESIGN_VERSION = 1
@@ -73,6 +73,16 @@ class ActiveDesign:
     batch : int, attempts per batch; the model is refit between batches
     explore : float in [0, 1], share of each batch's attempts drawn from the centred design
     pool : int, candidates scored per model-chosen attempt
+
+    Notes
+    -----
+    The defaults were chosen on the boundary model's mean error against known steep truths
+    (the product shapes of ``scripts/learning_curve.py``, Tasks 1 and 3, seeds 100 and 101):
+    ``explore`` 0.1 and 0.25 gave the same error at 1,100, 2,200 and 3,300 attempts (within
+    3 %), so the larger share, which keeps the samples' density positive everywhere, stays; a
+    warm start of 200 with batches of 50 did no better than 300 with 100 at 1,100 attempts
+    (within 2 %), at twice the refits. Between two batches the refit and the choice take
+    0.5-3.4 s at N = 1,000-10,000 on a loaded 2-core machine (``benchmarks/bench_active.py``).
     """
 
     warm_start: int = 300
@@ -103,10 +113,10 @@ class ActiveDesign:
         start = self.warm_start + b * self.batch
         return b, start, start + self.batch
 
-    def exploring(self, slot: int) -> bool:
-        """Slot ``slot`` (0 .. batch−1) of a batch keeps the centred draw: ⌊(j+1)ε⌋ > ⌊jε⌋ (evenly spread)."""
-        e = float(self.explore)
-        return int(np.floor((slot + 1) * e + 1e-9)) > int(np.floor(slot * e + 1e-9))
+    def exploring(self, j: int) -> bool:
+        """Slot j (0 .. batch−1) of a batch keeps the centred draw: ⌊(j+1)ε⌋ > ⌊jε⌋ (evenly spread)."""
+        e = float(self.explore)  # + 1e-9: shares such as 0.3 are not exact in binary
+        return int(np.floor((j + 1) * e + 1e-9)) > int(np.floor(j * e + 1e-9))
 
 
 class ActiveSampler:
@@ -122,11 +132,6 @@ class ActiveSampler:
 
     Feed it every attempt in index order (``record``); ``thetas(start, stop)`` then gives the
     block's displacements from the valid attempts before ``start``.
-
-    Attributes
-    ----------
-    fits : int, models fitted by this sampler
-    last_model : BoundaryModel or None, the model behind the latest batch
     """
 
     def __init__(self, limits, seed: int, design: ActiveDesign, centred):
@@ -137,8 +142,6 @@ class ActiveSampler:
         self._index: list[int] = []
         self._theta: list[np.ndarray] = []
         self._y: list[int] = []
-        self.fits = 0
-        self.last_model = None
 
     def record(self, attempt) -> None:
         """Take one attempt (``Attempt``) of the run; invalid ones are no samples and are skipped."""
@@ -157,9 +160,7 @@ class ActiveSampler:
             return None
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            model = BoundaryModel(limits=self.limits, **MODEL_OPTIONS).fit(np.stack(self._theta[:n]), y)
-        self.fits += 1
-        return model
+            return BoundaryModel(limits=self.limits, **MODEL_OPTIONS).fit(np.stack(self._theta[:n]), y)
 
     def thetas(self, start: int, stop: int) -> list[tuple]:
         """Displacements of attempts [start, stop) of one block (a block's start, any stop inside it).
@@ -187,7 +188,6 @@ class ActiveSampler:
         if m == 0:
             return []
         model = self.model(start)
-        self.last_model = model
         if model is None:
             return []
         rng = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(int(b), _POOL_STREAM)))
@@ -226,10 +226,56 @@ def log_p_gradient(model, theta):
     return model.predict_proba(theta), grad
 
 
-def _information_rows(p, grad, weight=1.0):
-    """Rows v with v vᵀ = each attempt's Fisher information, (∂p/∂x)(∂p/∂x)ᵀ / (p (1 − p)) = p/(1 − p) g gᵀ."""
+def information_rows(p, grad, weight=1.0):
+    """Rows v with v vᵀ = an attempt's Fisher information: (∂p/∂x)(∂p/∂x)ᵀ / (p (1 − p)) = p g gᵀ / (1 − p).
+
+    Parameters
+    ----------
+    p : (M,) float; grad : (M, P) float, ∂ log p / ∂x (``log_p_gradient``); weight : attempts per point
+
+    Returns
+    -------
+    (M, P) float
+    """
     pc = np.clip(p, 1e-9, 1.0 - 1e-9)
     return grad * np.sqrt(weight * pc / (1.0 - pc))[:, None]
+
+
+def information_matrix(model, theta) -> np.ndarray:
+    """The Fisher information of attempts at ``theta`` (N, 6) for the fit of ``model``, (P, P).
+
+    Σ v vᵀ over the attempts, plus what the fit adds to its likelihood: ``limit_trials``
+    failures at each single-axis limit and the penalty ``penalty`` · Σ|β|² (its Hessian 2 · penalty).
+    """
+    lim = model.limits_
+    k = model.params_.size
+    info = np.zeros((k, k))
+    if len(theta):
+        V = information_rows(*log_p_gradient(model, theta))
+        info += V.T @ V
+    if model.limit_trials > 0:
+        pts = np.array([np.where(np.arange(6) == j, v, 0.0) for j in range(6) for v in lim[j] if v != 0.0])
+        V = information_rows(*log_p_gradient(model, pts), weight=float(model.limit_trials))
+        info += V.T @ V
+    F = model.alpha_.size
+    beta = np.arange(F, 7 * F)
+    info[beta, beta] += 2.0 * float(model.penalty)
+    return info
+
+
+def target_matrix(model, pool) -> np.ndarray:
+    """A, (P, P): the mean of ∇p ∇pᵀ over the pool (weight 1 − ``AXIS_SHARE``) and the axis grid
+    (weight ``AXIS_SHARE``), so that tr(I⁻¹ A) is the mean linearised variance of p̂ over them."""
+    lim = model.limits_
+    grid = np.zeros((6 * AXIS_POINTS, 6))
+    for j in range(6):
+        grid[j * AXIS_POINTS:(j + 1) * AXIS_POINTS, j] = np.linspace(lim[j, 0], lim[j, 1], AXIS_POINTS)
+    A = 0.0
+    for points, weight in ((pool, 1.0 - AXIS_SHARE), (grid, AXIS_SHARE)):
+        p, g = log_p_gradient(model, points)
+        D = g * p[:, None]                                                  # ∇p = p ∇log p
+        A = A + weight * (D.T @ D) / len(points)
+    return A
 
 
 def variance_reducing_batch(model, theta_data, pool, m: int) -> list[int]:
@@ -257,30 +303,15 @@ def variance_reducing_batch(model, theta_data, pool, m: int) -> list[int]:
     -------
     list of m indices into ``pool``, in the order chosen
     """
-    lim = model.limits_
-    p_d, g_d = log_p_gradient(model, theta_data)
-    V = _information_rows(p_d, g_d)
-    info = V.T @ V
-    if model.limit_trials > 0:
-        pts = np.array([np.where(np.arange(6) == k, v, 0.0) for k in range(6) for v in lim[k] if v != 0.0])
-        V = _information_rows(*log_p_gradient(model, pts), weight=float(model.limit_trials))
-        info += V.T @ V
-    F = model.alpha_.size
+    info = information_matrix(model, theta_data)
     k = info.shape[0]
-    beta = np.arange(F, 7 * F)
-    info[beta, beta] += 2.0 * float(model.penalty)                        # the fit's penalty on β
     info += np.eye(k) * (RIDGE * np.trace(info) / k + 1e-12)              # directions the data leave open
+    A = target_matrix(model, pool)
     p_c, g_c = log_p_gradient(model, pool)
-    grid = np.zeros((6 * AXIS_POINTS, 6))
-    for j in range(6):
-        grid[j * AXIS_POINTS:(j + 1) * AXIS_POINTS, j] = np.linspace(lim[j, 0], lim[j, 1], AXIS_POINTS)
-    p_a, g_a = log_p_gradient(model, grid)
-    D_c, D_a = g_c * p_c[:, None], g_a * p_a[:, None]                      # ∇p = p ∇log p
-    A = (1.0 - AXIS_SHARE) * (D_c.T @ D_c) / len(pool) + AXIS_SHARE * (D_a.T @ D_a) / len(grid)
     C = np.linalg.inv(info)
     C = 0.5 * (C + C.T)
     B = C @ A @ C
-    Vc = _information_rows(p_c, g_c)
+    Vc = information_rows(p_c, g_c)
     den = 1.0 + np.einsum("ij,jk,ik->i", Vc, C, Vc)
     num = np.einsum("ij,jk,ik->i", Vc, B, Vc)                              # tr(I⁻¹A) falls by num / den
     taken = np.zeros(len(pool), dtype=bool)

@@ -12,6 +12,7 @@ Layout::
     # taskpose_version: 0.1.0
     # T_marker_grasp: <16 numbers, row-major>
     # design: centred
+    # design_<key>: <value>   (the active design's parameters, see sampling.active)
     tx,ty,tz,rx,ry,rz,y,attempt,seed,status,reason,f_grasp,f_carry,f_install,err_t,err_r,diag
     <one row per attempt, valid or invalid>
 
