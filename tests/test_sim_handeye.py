@@ -143,14 +143,39 @@ def test_a_board_out_of_view_is_a_clear_error(ur5_task1):
 
 def test_a_camera_that_cannot_see_the_marker_stops_before_any_attempt(ur5_task1):
     cell = ur5_task1
-    cam = cell._ids["cam"]
-    quat = cell.model.cam_quat[cam].copy()
+    cams = [cell.model.camera(n).id for n in ("wrist_cam", "wrist_roi")]  # the D415 and its marker window
+    quat = cell.model.cam_quat[cams].copy()
     try:
-        cell.model.cam_quat[cam] = (0.0, 1.0, 0.0, 0.0)  # the camera turned to look up
+        cell.model.cam_quat[cams] = (0.0, 1.0, 0.0, 0.0)  # the camera turned to look up
         with pytest.raises(MarkerNotSeen, match="not seen at the observation waypoint"):
             teach_marker_grasp(cell, np.random.default_rng(0))
     finally:
-        cell.model.cam_quat[cam] = quat
+        cell.model.cam_quat[cams] = quat
+
+
+def test_the_marker_window_is_a_crop_of_the_d415_image(ur5_task1):
+    """The marker is detected in a centred window (MARKER_ROI_UR5) rendered by a second camera of
+    the same focal length: its pixels are the full image's, and the pose found in it is the pose
+    found in the full image (no noise, so the only difference is the rasteriser's)."""
+    from taskpose.sampling.marker import detect_marker_pose
+    from taskpose.sim.model import MARKER_ROI_UR5
+
+    cell = ur5_task1
+    cell.reset(np.random.default_rng(3))
+    full, win = cell.render("full"), cell.render("marker")
+    r = MARKER_ROI_UR5
+    x0, y0 = (1280 - r) // 2, (720 - r) // 2
+    assert win.shape == (r, r, 3)
+    crop = full[y0:y0 + r, x0:x0 + r].astype(int)
+    diff = np.abs(crop - win.astype(int))
+    assert diff.mean() < 0.05 and np.mean(diff > 8) < 1e-4, (diff.mean(), np.mean(diff > 8))  # 1 px off: 1.45
+    np.testing.assert_allclose(cell.K_marker[:2, 2], cell.K[:2, 2] - (x0, y0), atol=1e-9)
+    np.testing.assert_allclose(cell.K_marker[0, 0], cell.K[0, 0], rtol=1e-9)
+    T_full = detect_marker_pose([cv2.cvtColor(full, cv2.COLOR_RGB2GRAY)], cell.K, cell.marker)
+    T_win = detect_marker_pose([cv2.cvtColor(win, cv2.COLOR_RGB2GRAY)], cell.K_marker, cell.marker)
+    assert T_full is not None and T_win is not None
+    assert np.linalg.norm(T_full[:3, 3] - T_win[:3, 3]) < 1e-6
+    assert se3.rotation_error(T_full[:3, :3], T_win[:3, :3]) < math.radians(0.002)
 
 
 @pytest.mark.parametrize("name", ["task1", "task2", "task3"])
@@ -200,7 +225,7 @@ def test_the_version_2_parts_collide_with_the_gripper():
     from taskpose.sim.cell import CellOptions, MujocoCell
 
     cell = MujocoCell(load_task("task2"), CellOptions(arm="ur5", render=False, parts_version=2))
-    assert cell.version == "3-ur5-parts2"
+    assert cell.version == "4-ur5-parts2"
     n_features = sum(p.role == "feature" for p in part_collision("motor_frame", 2))
     roles = cell._geom_role
     assert sum(r == "part:feature" for r in roles) == n_features > 0

@@ -97,15 +97,16 @@ from ..parts.fixtures import CONTAINER, installed_offset
 from ..parts.gripper import PGN100, finger_spec, tcp_offset
 from ..sampling.setup import Check, SetupFault, StageOutcome
 from ..tasks import Task
-from .model import ARM_JOINTS, ARMS, T_FLANGE_HAND, cell_layout, compile_model, ur5_base_pose, ur5_controller_xml
+from .model import ARM_JOINTS, ARMS, MARKER_ROI_UR5, T_FLANGE_HAND, cell_layout, compile_model, ur5_base_pose, ur5_controller_xml
 
 __all__ = ["MujocoCell", "CellOptions", "UR5Arm", "VERSION", "UR5_JOINT_SPEED", "UR5_JOINT_ACCELERATION",
            "CB3_CONTROL_RATE"]
 
 VERSION = "2"
 #: The UR5 cell's own version: D415 camera and calibrated hand-eye, flange seated on its face,
-#: finger tips in contact for the whole attempt, the UR5's datasheet repeatability.
-UR5_CELL_VERSION = "3"
+#: finger tips in contact for the whole attempt, the UR5's datasheet repeatability; (4) the marker
+#: detected in a window of the D415 image (``model.MARKER_ROI_UR5``).
+UR5_CELL_VERSION = "4"
 
 #: Part's underside above its seat when the jaws open (m): the program releases the part
 #: just above the block and lets it drop onto the chamfered spigot and pin.
@@ -254,6 +255,7 @@ class MujocoCell:
             "target": mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "target"),
             "ft": mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "ft"),
             "cam": mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "wrist_cam"),
+            "roi": mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "wrist_roi"),  # -1: none (slides)
         }
         self._qadr_part = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "part_free")]
         self._vadr_part = m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "part_free")]
@@ -302,7 +304,13 @@ class MujocoCell:
                                  quiet_zone=self.layout.marker_quiet)
         w, h = self.layout.image
         self.K = camera_matrix(w, h, self.layout.fovy)
-        self._renderer = None
+        # the marker views' window (model.MARKER_ROI_UR5): its K from the compiled camera, so it
+        # is exactly what is rendered; the slides render the whole image
+        if self._ids["roi"] >= 0:
+            self.K_marker = camera_matrix(MARKER_ROI_UR5, MARKER_ROI_UR5, float(m.cam_fovy[self._ids["roi"]]))
+        else:
+            self.K_marker = self.K
+        self._renderers = {}
         self._rng = np.random.default_rng(0)
         self._grasped = False
         self._diagnosis = ""
@@ -794,31 +802,35 @@ class MujocoCell:
                              field=exc.field) from None
 
     # ------------------------------------------------------------------ camera
-    def render(self):
-        """RGB (H, W, 3) uint8 image of the wrist camera."""
-        if self._renderer is None:
-            w, h = self.layout.image
-            self._renderer = self._mj.Renderer(self.model, height=h, width=w)
-            self._scene_option = self._mj.MjvOption()
-            self._scene_option.geomgroup[:] = [1, 0, 0, 0, 0, 0]
-            self._scene_option.sitegroup[:] = [0, 0, 0, 0, 0, 0]
-        self._renderer.update_scene(self.data, camera=self._ids["cam"], scene_option=self._scene_option)
-        return self._renderer.render()
+    def render(self, window: str = "full"):
+        """RGB (H, W, 3) uint8 image of the wrist camera: the whole image (``"full"``) or, on the
+        UR5, the centred window the marker is detected in (``"marker"``, ``K_marker``)."""
+        cam = self._ids["roi"] if window == "marker" and self._ids["roi"] >= 0 else self._ids["cam"]
+        if cam not in self._renderers:
+            w, h = self.layout.image if cam == self._ids["cam"] else (MARKER_ROI_UR5, MARKER_ROI_UR5)
+            renderer = self._mj.Renderer(self.model, height=h, width=w)
+            option = self._mj.MjvOption()
+            option.geomgroup[:] = [1, 0, 0, 0, 0, 0]
+            option.sitegroup[:] = [0, 0, 0, 0, 0, 0]
+            self._renderers[cam] = (renderer, option)
+        renderer, option = self._renderers[cam]
+        renderer.update_scene(self.data, camera=cam, scene_option=option)
+        return renderer.render()
 
-    def sensor_frames(self, n: int = 1) -> list:
-        """``n`` frames of the still scene as the camera delivers them: the rendered image with
-        independent N(0, ``pixel_noise``) grey levels per pixel and frame, uint8. The UR5's
-        D415 frames are grey (H, W): the detectors convert to grey first, and the grey of
-        three channels with independent noise has noise σ·|(0.299, 0.587, 0.114)| = 0.668 σ,
-        drawn directly (a third of the cost at 1280 x 720); the slides' are RGB."""
+    def sensor_frames(self, n: int = 1, window: str = "full") -> list:
+        """``n`` frames of the still scene as the camera delivers them (``window`` as in
+        :meth:`render`): the rendered image with independent N(0, ``pixel_noise``) grey levels
+        per pixel and frame, uint8. The UR5's D415 frames are grey (H, W): the detectors convert
+        to grey first, and the grey of three channels with independent noise has noise
+        σ·|(0.299, 0.587, 0.114)| = 0.668 σ, drawn directly (a third of the cost); the slides' are RGB."""
         sigma = self.options.pixel_noise
         if self.arm is None:
-            img = self.render().astype(np.float64)
+            img = self.render(window).astype(np.float64)
             return [np.clip(np.rint(img + self._rng.normal(0.0, sigma, img.shape) if sigma else img), 0, 255)
                     .astype(np.uint8) for _ in range(n)]
         import cv2
 
-        gray = cv2.cvtColor(self.render(), cv2.COLOR_RGB2GRAY).astype(np.float32)
+        gray = cv2.cvtColor(self.render(window), cv2.COLOR_RGB2GRAY).astype(np.float32)
         frames = []
         for _ in range(n):
             noisy = gray + np.float32(0.668 * sigma) * self._rng.standard_normal(gray.shape, dtype=np.float32) \
@@ -829,13 +841,13 @@ class MujocoCell:
     def _detect(self):
         from ..sampling.marker import detect_marker_pose
 
-        frames = self.sensor_frames(self.options.frames)
-        return detect_marker_pose(frames, self.K, self.marker, min_frames=max(1, self.options.frames - 1))
+        frames = self.sensor_frames(self.options.frames, window="marker")
+        return detect_marker_pose(frames, self.K_marker, self.marker, min_frames=max(1, self.options.frames - 1))
 
     def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        for renderer, _ in self._renderers.values():
+            renderer.close()
+        self._renderers = {}
 
 
 class UR5Arm:

@@ -108,6 +108,20 @@ class CellLayout:
 #: (the fingers stay above the parts' bosses; the 40 mm marker spans 185 px).
 D415_COLOR = {"image": (1280, 720), "fovy": 42.5, "camera_distance": 0.20}
 
+#: The UR5 cell renders the marker views as a centred 448 x 448 window of the D415's image: a
+#: second camera at the same pose with the same focal length (``roi_fovy``), so its pixels are
+#: the full image's pixels (416..863, 136..583); it spans ±48 mm at 0.20 m around the marker
+#: (the marker with its quiet zone reaches ±35 mm at its corners), and costs a fifth of the
+#: full frame to render, read and noise. The chessboard views of the calibration use the full image.
+MARKER_ROI_UR5 = 448
+
+
+def roi_fovy(fovy: float, height: int, roi: int) -> float:
+    """Vertical field of view (degrees) of a centred ``roi``-pixel window of a camera of
+    ``fovy`` degrees over ``height`` pixels: the same focal length, fewer pixels."""
+    f = 0.5 * height / math.tan(math.radians(fovy) / 2.0)
+    return math.degrees(2.0 * math.atan(0.5 * roi / f))
+
 #: The UR5 cell's calibration chessboard (``taskpose.sim.handeye``): its centre on the table,
 #: beside the stand and the target, within the arm's reach.
 BOARD_POSITION = (0.62, 0.15, 0.0)
@@ -359,6 +373,9 @@ def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides",
         'rgba="0.7 0.72 0.75 1"/>',
         f'<camera name="wrist_cam" pos="{_fmt(layout.camera_offset)}" quat="{_fmt(cam_quat)}" '
         f'fovy="{layout.fovy:.6g}"/>',
+        *([f'<camera name="wrist_roi" pos="{_fmt(layout.camera_offset)}" quat="{_fmt(cam_quat)}" '
+           f'fovy="{roi_fovy(float(f"{layout.fovy:.6g}"), layout.image[1], MARKER_ROI_UR5):.12g}"/>']
+          if arm == "ur5" else []),
         *([f'<geom name="d415" type="box" size="0.0495 0.010 0.0115" '
            f'pos="{_fmt(np.asarray(layout.camera_offset) + (0.0, 0.0, 0.0115))}" {vis} rgba="0.2 0.2 0.22 1"/>']
           if arm == "ur5" else []),

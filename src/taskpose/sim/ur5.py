@@ -473,12 +473,8 @@ def inverse_kinematics(T_base_flange, arm: ArmDescription = UR5, q_near=None, *,
     offsets = arm.dh[:, 0]
     lo, hi = arm.position_limits.T
     free6 = float(q_near[5] + offsets[5]) if q_near is not None else 0.0
-    sols = []
-    for raw in _analytic_ik(T, arm, free6):
-        q, err = _refine(_wrap(raw - offsets), T, arm)
-        if err > tol:
-            continue
-        q = _wrap(q)
+
+    def within_limits(q):
         if q_near is not None:
             # the 2π copy of each joint nearest q_near, within the limits
             k = np.round((q_near - q) / (2 * np.pi))
@@ -487,17 +483,32 @@ def inverse_kinematics(T_base_flange, arm: ArmDescription = UR5, q_near=None, *,
             q = np.where(q < lo, q + 2 * np.pi, q)
         else:
             q = np.where(q > hi, q - 2 * np.pi, np.where(q < lo, q + 2 * np.pi, q))
-        if ((q < lo - 1e-12) | (q > hi + 1e-12)).any():
+        return None if ((q < lo - 1e-12) | (q > hi + 1e-12)).any() else q
+
+    raw = [_wrap(r - offsets) for r in _analytic_ik(T, arm, free6)]
+    if q_near is not None:
+        # refine only the nearest closed-form solution that passes (the refinement moves a
+        # solution by ~1e-10 rad, far less than the distance between the 8): 8 times less work
+        near = [within_limits(q) for q in raw]
+        order = sorted((k for k, q in enumerate(near) if q is not None),
+                       key=lambda k: np.linalg.norm(near[k] - q_near))
+        raw = [raw[k] for k in order] + [q for k, q in enumerate(raw) if near[k] is None]
+    sols = []
+    for q0 in raw:
+        q, err = _refine(q0, T, arm)
+        if err > tol:
             continue
+        q = within_limits(_wrap(q))
+        if q is None:
+            continue
+        if q_near is not None:
+            return q
         if not any(np.allclose(q, s, atol=1e-9) for s in sols):
             sols.append(q)
     if not sols:
         raise UnreachablePoseError("no solution within the joint limits and the IK tolerance",
                                    field="T_base_flange")
-    sols = np.array(sols)
-    if q_near is None:
-        return sols
-    return sols[int(np.argmin(np.linalg.norm(sols - q_near, axis=1)))].copy()
+    return np.array(sols)
 
 
 def _axis_inertias(q, arm, payload_mass, payload_com):
