@@ -14,7 +14,10 @@ def register(subparsers) -> None:
                               description="Run each estimator over the dataset's targets (resumable BOP CSVs "
                                           "in OUT/results/), evaluate them and write OUT/report.html.")
     p.add_argument("--dataset", required=True, help="dataset folder")
-    p.add_argument("--methods", required=True, help="comma-separated estimator names, e.g. gc,hg,ppf")
+    p.add_argument("--methods", required=True,
+                   help="comma-separated estimator names, e.g. gc,hg,ppf; NAME-paper (hg-paper) is one of the "
+                        "paper's six as the paper ran it (no verification, no refinement), scored beside "
+                        "Table 2; 'paper' stands for all six both ways")
     p.add_argument("-o", "--out", required=True, help="output folder")
     p.add_argument("--refine", default=None, help="pose refinement passed to the estimators (e.g. icp)")
     p.add_argument("--crop-to-mask", action="store_true", help="estimate on the ground-truth visible mask only")
@@ -33,9 +36,22 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from ..evaluation.benchmark import benchmark
 
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    from ..evaluation.paper_table import PAPER_METHODS, PAPER_SUFFIX, paper_variant
+
+    methods = []
+    for m in (m.strip() for m in args.methods.split(",")):
+        if m == "paper":  # the paper's six, as it ran them and as taskpose improves them
+            methods += [n + v for n in PAPER_METHODS for v in (PAPER_SUFFIX, "")]
+        elif m:
+            methods.append(m)
+    methods = list(dict.fromkeys(methods))
     if not methods:
         raise InputError("--methods: give at least one estimator name")
+    for m in methods:
+        try:
+            paper_variant(m)
+        except ValueError as exc:
+            raise InputError(str(exc), field="--methods") from None
     kw = {}
     if args.scheduler:
         kw["executor"] = executor = executor_from_args(args)

@@ -495,9 +495,12 @@ def benchmark(dataset, methods, out, *, workers=None, refine=None, crop_to_mask=
     Parameters
     ----------
     dataset : BopDataset or path
-    methods : list of estimator names (``taskpose.estimators.available_estimators()``)
+    methods : list of estimator names (``taskpose.estimators.available_estimators()``); one of the
+        paper's six with the suffix ``-paper`` (``hg-paper``) is that method as the paper ran it: no
+        verification, no refinement (``paper_table.paper_variant``), scored beside the improved one
     out : output folder; results go to ``out/results/<method>.csv`` (resumable)
-    workers, refine, crop_to_mask, scene_prep : passed to ``run_estimation``
+    workers, refine, crop_to_mask, scene_prep : passed to ``run_estimation`` (``refine`` not to a
+        ``-paper`` method)
     params : dict method -> dict of estimator parameters, optional
     executor : a ``taskpose.parallel`` Executor (e.g. a Dask cluster) shared by every method's run
     execute : int or None, K: run every estimate's θ̂ K times in its task's cell
@@ -511,6 +514,7 @@ def benchmark(dataset, methods, out, *, workers=None, refine=None, crop_to_mask=
     ``execution/`` are resumable on their own and outside the set.
     """
     from ..estimators import run_estimation
+    from .paper_table import paper_variant
 
     out = Path(out)
     if isinstance(dataset, (str, Path)):
@@ -521,13 +525,18 @@ def benchmark(dataset, methods, out, *, workers=None, refine=None, crop_to_mask=
     for method in methods:
         csv_path = out / "results" / f"{method}.csv"
         kw = {}
+        name, method_refine = method, refine
+        variant = paper_variant(method)
+        if variant is not None:
+            name, kw["params"], method_refine = variant
         if params and method in params:
-            kw["params"] = params[method]
+            kw["params"] = {**kw.get("params", {}), **params[method]}
         if scene_prep != "table":  # run_estimation's default
             kw["scene_prep"] = scene_prep
         if executor is not None:
             kw["executor"] = executor
-        run_estimation(dataset, method, csv_path, workers=workers, refine=refine, crop_to_mask=crop_to_mask, **kw)
+        run_estimation(dataset, name, csv_path, workers=workers, refine=method_refine, crop_to_mask=crop_to_mask,
+                       **kw)
         paths.append((method, csv_path))
     if execute:
         from .execute import execute as run_execution

@@ -14,6 +14,7 @@ from __future__ import annotations
 import base64
 import csv
 import json
+import math
 from html import escape
 from pathlib import Path
 
@@ -32,6 +33,7 @@ table{border-collapse:collapse;margin:0.6em 0;font-size:0.9em}
 th,td{border:1px solid #ccc;padding:3px 7px;text-align:right}th{background:#f2f2f2}
 td.l,th.l{text-align:left}figure{margin:1em 0}figure img{max-width:100%;border:1px solid #ddd}
 figcaption{font-size:0.9em;color:#555}code{font-size:0.9em}.warn{color:#a40}
+tr.pub td{background:#f7f7f7;color:#555}
 """
 
 CAPTIONS = {
@@ -95,6 +97,55 @@ def _paper_table(doc):
             html.append(f"<tr><td class='l'>{escape(m)}</td>"
                         + "".join(f"<td>{escape(c)}</td>" for c in cells[(m, t)]) + "</tr>")
         html.append("</table>")
+    return "\n".join(html)
+
+
+def _paper_comparison(doc) -> str:
+    """Table 2 beside the paper: for each of the paper's six methods present, the published row,
+    the method as the paper ran it (``<name>-paper``) and as taskpose improves it; then the order of
+    the six by avg p against the paper's, per task."""
+    from .paper_table import ranking_agreement, comparison_rows
+
+    aggs = doc.get("aggregates", [])
+    rows = comparison_rows(aggs)
+    if not any(r["run"] != "published" for r in rows):
+        return ("<p>None of the paper's six methods (ransac, nnsr, hg, st, gc, si) was scored; "
+                "<code>--methods paper</code> runs all six as the paper ran them and as improved.</p>")
+
+    def cell(k, v):
+        if v is None or (isinstance(v, float) and math.isnan(v)):
+            return "–"
+        if k < 4:
+            return f"{v:.2f}"
+        if k == 4:
+            return f"{100 * v:.0f}%"
+        return tables.format_adc(v, scientific=k == 6)
+
+    html = ["<p>Published: the paper's Table 2, on the authors' real parts, scenes and robot. "
+            "As the paper ran it: the method as its source describes it (no verification, no refinement; "
+            "<code>NAME-paper</code>). Improved: with taskpose's hypothesis verification (and the run's "
+            "refinement). Ours are scored with the task model named above, on this dataset.</p>",
+            "<table class='paper'><tr><th class='l'>task</th><th class='l'>method</th><th class='l'>run</th>"
+            "<th>single</th><th>multi</th><th>occ</th><th>all</th><th>%{p&ge;0.9}</th><th>avg ADC (m)</th>"
+            "<th>best-25% ADC (m)</th></tr>"]
+    for r in rows:
+        cls = " class='pub'" if r["run"] == "published" else ""
+        html.append(f"<tr{cls}><td class='l'>{escape(r['task'])}</td><td class='l'>{escape(r['method'])}</td>"
+                    f"<td class='l'>{escape(r['run'])}</td>"
+                    + "".join(f"<td>{escape(cell(k, v))}</td>" for k, v in enumerate(r["values"])) + "</tr>")
+    html.append("</table>")
+    lines = []
+    for run in ("as the paper ran it", "improved"):
+        for a in ranking_agreement(aggs, run):
+            rho = a["spearman_rho"]
+            inv = ", ".join(f"{x} above {y} in the paper" for x, y in a["inversions"]) or "none"
+            lines.append(f"<li>{escape(a['task'])}, {escape(run)}: ours "
+                         f"{escape(' > '.join(a['by_ours']))}; the paper's {escape(' > '.join(a['by_paper']))}; "
+                         f"Spearman ρ {'–' if math.isnan(rho) else f'{rho:.2f}'} over {len(a['methods'])} "
+                         f"methods; pairs in the other order: {escape(inv)}</li>")
+    if lines:
+        html.append("<p>The six ordered by avg p over all instances, against Table 2:</p><ul>"
+                    + "".join(lines) + "</ul>")
     return "\n".join(html)
 
 
@@ -488,6 +539,9 @@ all: every test instance. A missing or failed estimate counts as p = 0; ADC aver
 instances.</p>
 {scored_with}
 <div id="paper-table">{_paper_table(doc)}</div>
+<h2>The paper's Table 2 beside ours</h2>
+{scored_with}
+<div id="paper-comparison">{_paper_comparison(doc)}</div>
 <h2>Aggregates with bootstrap 95% intervals</h2>
 {scored_with}
 {_aggregate_table(doc)}
