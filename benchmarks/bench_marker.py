@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from taskpose import se3
-from taskpose.sampling import marker as M
+from taskpose.setups import marker as M
 
 FACING = np.diag([1.0, -1.0, -1.0, 1.0])
 

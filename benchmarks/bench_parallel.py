@@ -75,11 +75,11 @@ def _warm_sample(task):
     import numpy as np
 
     from taskpose.sampling.procedure import attempt
-    from taskpose.sampling.runner import _cached_setup
+    from taskpose.sampling.runner import worker_setups
     from taskpose.tasks import load_task
 
     t0 = time.perf_counter()
-    attempt(_cached_setup(load_task(task), "sim", ()), np.eye(4), 0, 0, None)  # imports, MuJoCo model, EGL
+    attempt(worker_setups().get(load_task(task), "sim", ()), np.eye(4), 0, 0, None)  # imports, MuJoCo model, EGL
     return time.perf_counter() - t0
 
 

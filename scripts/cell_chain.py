@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from taskpose import se3
-from taskpose.sampling.marker import average_poses
+from taskpose.setups.marker import average_poses
 from taskpose.sim.cell import CellOptions, MujocoCell
 from taskpose.tasks import load_task
 

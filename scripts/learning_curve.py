@@ -81,7 +81,7 @@ from taskpose.files import atomic_write
 from taskpose.parallel import make_executor
 from taskpose.sampling.active import ActiveDesign
 from taskpose.sampling.log import read_log
-from taskpose.sampling.offaxis import measures_of_rows, run_offaxis
+from taskpose.evaluation.offaxis import measures_of_rows, run_offaxis
 from taskpose.sampling.runner import collect_samples, make_setup
 from taskpose.sampling.validate import validate, write_validation
 from taskpose.success import BoundaryModel, SuccessModel

@@ -27,7 +27,7 @@ import numpy as np
 
 from taskpose.parallel import make_executor
 from taskpose.tasks import AXES
-from taskpose.sampling.runner import Job, _cached_setup, _options_tuple, run_jobs, teach
+from taskpose.sampling.runner import Job, SetupCache, options_key, run_jobs, teach
 from taskpose.tasks import load_task
 
 
@@ -56,13 +56,14 @@ def main(argv=None):
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     fractions = [float(v) for v in a.fractions.split(",")]
-    options = _options_tuple(json.loads(a.setup_options))
+    options = options_key(json.loads(a.setup_options))
+    setups = SetupCache()
     rows = []
     t0 = time.perf_counter()
     with make_executor(a.workers) as executor:
         for name in a.tasks.split(","):
             task = load_task(name)
-            T = tuple(float(v) for v in teach(_cached_setup(task, "sim", options), a.seed).ravel())
+            T = tuple(float(v) for v in teach(setups.get(task, "sim", options), a.seed).ravel())
             jobs, owner, index = [], {}, 0
             for k, axis in enumerate(AXES):
                 for side, bound in (("-", task.limits[k, 0]), ("+", task.limits[k, 1])):
@@ -74,7 +75,7 @@ def main(argv=None):
                             owner[index] = (axis, side, f, float(theta[k]))
                             index += 1
             tally = {}
-            for att in run_jobs(executor, jobs):
+            for att in run_jobs(executor, jobs, setups=setups):
                 key = owner[att.index]
                 n, s, inv = tally.get(key, (0, 0, 0))
                 tally[key] = (n + att.valid, s + (att.y if att.valid else 0), inv + (not att.valid))

@@ -37,7 +37,7 @@ import argparse
 import numpy as np
 
 from taskpose.sampling.procedure import DESIGNS, sample_displacement
-from taskpose.sampling.validate import clopper_pearson
+from taskpose.stats import clopper_pearson
 from taskpose.success import SuccessModel
 from taskpose.success.synthetic import region_success
 

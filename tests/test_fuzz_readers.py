@@ -42,8 +42,8 @@ from taskpose.features.pipeline import load_features
 from taskpose.samples import read_poses, read_samples
 from taskpose.sampling.log import COLUMNS, read_log
 from taskpose.dataset.task_models import index_file, read_index
-from taskpose.sampling.offaxis import POINT_COLUMNS as OFFAXIS_COLUMNS
-from taskpose.sampling.offaxis import read_offaxis
+from taskpose.evaluation.offaxis import POINT_COLUMNS as OFFAXIS_COLUMNS
+from taskpose.evaluation.offaxis import read_offaxis
 from taskpose.success import SuccessModel, load_task_model
 from taskpose.tasks import load_task
 

@@ -15,9 +15,9 @@ from taskpose.parallel import item_rng, item_seed
 from taskpose.sampling.log import COLUMNS, read_log
 from taskpose.sampling.procedure import (TEACH_INDEX, attempt, grasp_command, install_errors, sample_displacement,
                                          teach_marker_grasp)
-from taskpose.sampling.runner import SamplingError, _SETUPS, collect_samples
+from taskpose.sampling.runner import SamplingError, collect_samples
 from taskpose.sampling.scripted import ScriptedSetup
-from taskpose.sampling.setup import Setup
+from taskpose.setups import Setup
 from taskpose.tasks import load_task
 
 TASK1 = load_task("task1")
@@ -36,13 +36,6 @@ EXPECTED = {
     "pose_off": ("valid", 0, "pose_off"),
     "marker_lost": ("valid", 0, "marker_lost"),
 }
-
-
-@pytest.fixture(autouse=True)
-def _fresh_setups():
-    _SETUPS.clear()
-    yield
-    _SETUPS.clear()
 
 
 def test_scripted_setup_follows_the_protocol():
@@ -196,7 +189,6 @@ def test_resume_after_a_crash_mid_run_loses_and_duplicates_nothing(tmp_path):
         collect_samples(TASK1, 60, path, setup="scripted", setup_options={"script": _explode_at_attempt_30},
                         progress=False)
     assert len(read_log(path).attempts) == 30
-    _SETUPS.clear()
     # a torn half row, as a kill in the middle of a write leaves it
     with open(path, "a") as fh:
         fh.write("0.001,0.0002,0.003,0.")
@@ -229,7 +221,6 @@ def test_kill_and_resume_via_the_command(tmp_path):
     n = done.n_valid + 100
     assert main(["sample", "--task", "task2", "-n", str(n), "-o", str(path), "--setup", "scripted",
                  "--workers", "1", "--seed", "7", "--resume"]) == 0
-    _SETUPS.clear()
     ref = tmp_path / "ref.csv"
     assert main(["sample", "--task", "task2", "-n", str(n), "-o", str(ref), "--setup", "scripted",
                  "--workers", "1", "--seed", "7"]) == 0

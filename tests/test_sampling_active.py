@@ -14,7 +14,7 @@ from taskpose.errors import InputError
 from taskpose.sampling.active import ActiveDesign, log_p_gradient, variance_reducing_batch
 from taskpose.sampling.log import read_log
 from taskpose.sampling.procedure import sample_displacement
-from taskpose.sampling.runner import _SETUPS, collect_samples, design_theta
+from taskpose.sampling.runner import collect_samples, design_theta
 from taskpose.success import BoundaryModel
 from taskpose.success.synthetic import RegionSuccess
 from taskpose.tasks import load_task
@@ -24,13 +24,6 @@ TASK3 = load_task("task3")    # asymmetric limits on four axes
 SMALL = ActiveDesign(warm_start=40, batch=20, explore=0.25, pool=10)
 #: A steep box: an edge at 0.85 of every limit, 0.05 limits soft (the validation study's steep product shape).
 STEEP = ("product", [0.85] * 6, 0.05)
-
-
-@pytest.fixture(autouse=True)
-def _fresh_setups():
-    _SETUPS.clear()
-    yield
-    _SETUPS.clear()
 
 
 def _run(path, task=TASK1, n=100, design="active", active=SMALL, truth=STEEP, **kw):
@@ -207,7 +200,6 @@ def test_without_both_outcomes_the_batches_are_centred_draws(tmp_path):
 # ------------------------------------------------------------------ determinism and resume
 def test_same_seed_same_log_with_one_and_two_workers(tmp_path):
     _run(tmp_path / "a.csv", n=90, seed=4, workers=1)
-    _SETUPS.clear()
     _run(tmp_path / "b.csv", n=90, seed=4, workers=2)
     assert (tmp_path / "a.csv").read_text() == (tmp_path / "b.csv").read_text()
     _run(tmp_path / "c.csv", n=90, seed=5)
@@ -244,7 +236,6 @@ def test_resume_after_a_crash_mid_batch_is_the_uninterrupted_run(tmp_path):
     assert len(read_log(path).attempts) == 70                  # in the middle of batch 1 (attempts 60-79)
     with open(path, "a") as fh:
         fh.write("0.001,0.0002,0.")                            # the torn row a kill leaves
-    _SETUPS.clear()
     _run(path, n=130, seed=2, resume=True)
     assert path.read_text() == ref.read_text()
 
@@ -307,7 +298,6 @@ def test_kill_and_resume_via_the_command(tmp_path, monkeypatch):
     assert len(done.attempts) > 100
     n = done.n_valid + 70
     assert main([*args, "-n", str(n), "--resume"]) == 0
-    _SETUPS.clear()
     ref = tmp_path / "ref.csv"
     assert main([*args[:4], str(ref), *args[5:], "-n", str(n)]) == 0
     assert path.read_text() == ref.read_text()

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from taskpose import se3
-from taskpose.sampling.marker import (MarkerSpec, average_poses, camera_matrix, detect_marker_corners,
+from taskpose.setups.marker import (MarkerSpec, average_poses, camera_matrix, detect_marker_corners,
                                       detect_marker_pose, marker_corners_3d, marker_image,
                                       render_marker_view, texture_side)
 

@@ -5,20 +5,13 @@ import numpy as np
 import pytest
 
 from taskpose.cli import main
-from taskpose.sampling.runner import _SETUPS
 from taskpose.sampling.log import read_log
 from taskpose.sampling.scripted import gaussian_success
-from taskpose.sampling.validate import axis_grid, clopper_pearson, validate, write_validation
+from taskpose.sampling.validate import axis_grid, validate, write_validation
+from taskpose.stats import clopper_pearson
 from taskpose.tasks import load_task
 
 TASK1 = load_task("task1")
-
-
-@pytest.fixture(autouse=True)
-def _fresh_setups():
-    _SETUPS.clear()
-    yield
-    _SETUPS.clear()
 
 
 def test_clopper_pearson_known_values():
@@ -131,7 +124,7 @@ def test_validate_command(tmp_path, capsys):
 
 
 def test_goal_verdict_fails_an_axis_without_points():
-    from taskpose.sampling.validate import goal_verdict
+    from taskpose.stats import goal_verdict
 
     assert goal_verdict([0.05, 0.08], 0.95)["met"] and not goal_verdict([0.05, 0.12], 0.95)["met"]
     assert not goal_verdict([0.05, 0.08], 0.85)["met"]

@@ -18,7 +18,7 @@ from taskpose import se3  # noqa: E402
 from taskpose.parts import part_spec  # noqa: E402
 from taskpose.parts.fixtures import block_spec  # noqa: E402
 from taskpose.sampling.procedure import attempt, run_attempt, teach_marker_grasp  # noqa: E402
-from taskpose.sampling.setup import Setup  # noqa: E402
+from taskpose.setups import Setup  # noqa: E402
 from taskpose.sim import make_setup  # noqa: E402
 from taskpose.tasks import load_task  # noqa: E402
 

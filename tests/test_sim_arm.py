@@ -18,7 +18,7 @@ mujoco = pytest.importorskip("mujoco")
 
 from taskpose import se3  # noqa: E402
 from taskpose.sampling.procedure import grasp_command, run_attempt, teach_marker_grasp  # noqa: E402
-from taskpose.sampling.setup import Setup  # noqa: E402
+from taskpose.setups import Setup  # noqa: E402
 from taskpose.sim import make_setup, ur5  # noqa: E402
 from taskpose.sim.cell import CB3_CONTROL_RATE, UR5_JOINT_ACCELERATION, CellOptions  # noqa: E402
 from taskpose.sim.model import ARMS, T_FLANGE_HAND, build_xml, cell_layout, ur5_base_pose, ur5_home  # noqa: E402

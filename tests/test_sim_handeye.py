@@ -11,7 +11,7 @@ import pytest
 
 from taskpose import se3
 from taskpose.errors import InputError
-from taskpose.sampling.marker import camera_matrix
+from taskpose.setups.marker import camera_matrix
 from taskpose.sampling.procedure import MarkerNotSeen, teach_marker_grasp
 from taskpose.sim import handeye
 from taskpose.tasks import load_task

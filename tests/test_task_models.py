@@ -127,7 +127,7 @@ def test_the_shipped_task_models_are_both_estimators_of_the_same_samples():
         assert bm.metadata_["task_sampling_sha256"] == load_task(name).sampling_sha256
         assert bm.metadata_["n_samples"] == nw.metadata_["n_samples"]
         # their held-out off-axis points: at least 200, 10 valid trials each, on this version of the task
-        from taskpose.sampling.offaxis import read_offaxis
+        from taskpose.evaluation.offaxis import read_offaxis
 
         rows, meta = read_offaxis(shipped / f"{name}_offaxis.csv")
         assert len(rows) >= 200 and all(r["trials"] == 10 for r in rows)
@@ -255,7 +255,7 @@ def test_task_model_choice_scores_with_that_model(bop, tmp_path, capsys):
 
 def _offaxis_file(path):
     """Off-axis points of task1 whose outcomes follow the fixture's truth (|tx| < 4 mm succeeds)."""
-    from taskpose.sampling.offaxis import write_offaxis_csv
+    from taskpose.evaluation.offaxis import write_offaxis_csv
     from taskpose.tasks import AXES
 
     rng = np.random.default_rng(3)

@@ -14,7 +14,7 @@ MEASURES = ("controlled", "offaxis")
 
 
 def register(subparsers) -> None:
-    from ..sampling.offaxis import DEFAULT_POINTS, DEFAULT_TRIALS
+    from ..evaluation.offaxis import DEFAULT_POINTS, DEFAULT_TRIALS
 
     p = subparsers.add_parser(
         "validate", help="a task model against attempts: controlled per-axis experiments (Fig. 1), off-axis points",
@@ -87,12 +87,12 @@ def run(args) -> int:
 
 
 def _controlled(args, task, model, executor) -> None:
-    from ..sampling.runner import _cached_setup
+    from ..setups import make_setup
     from ..sampling.validate import validate, write_validation
 
     result = validate(task, model, trials=args.trials, points=args.points, seed=args.seed, setup=args.setup,
                       executor=executor)
-    setup = _cached_setup(task, args.setup, ())
+    setup = make_setup(task, args.setup)
     paths = write_validation(result, args.out, task, model, setup_name=setup.name, setup_version=setup.version,
                              seed=args.seed)
     for axis, s in result.summary.items():
@@ -104,7 +104,7 @@ def _controlled(args, task, model, executor) -> None:
 
 
 def _offaxis(args, task, model, executor) -> None:
-    from ..sampling.offaxis import BIN_MIN_POINTS, GOAL_BIN_GAP, run_offaxis
+    from ..evaluation.offaxis import BIN_MIN_POINTS, GOAL_BIN_GAP, run_offaxis
 
     result = run_offaxis(task, model, args.out, points=args.offaxis_points, trials=args.offaxis_trials,
                          seed=args.seed, setup=args.setup, executed=args.executed or None, executor=executor,

@@ -5,6 +5,9 @@
 - ``matching``: estimates to ground-truth instances, greedily as BOP does
 - ``scoring``: per-instance scores; aggregates per method, task and setting
 - ``tables``, ``figures``, ``report``: the paper's table and figures, the HTML page
+- ``execute``: each estimate's θ̂ run in its task's cell (the executed truth); ``truth``: its files
+- ``offaxis``: the task model against attempts at held-out off-axis points (centred draws and
+  executed θ̂); ``controlled``: against the controlled per-axis experiments
 - ``benchmark``: ``evaluate`` (files in, folder out) and ``benchmark.benchmark`` (estimate first)
 
 >>> from taskpose.evaluation import evaluate            # doctest: +SKIP

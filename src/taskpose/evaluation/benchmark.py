@@ -27,7 +27,6 @@ import json
 import math
 import platform
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +37,7 @@ from ..parallel import progress_bar
 from . import figures as figs
 from . import manifest, tables
 from .results import read_results
-from .scoring import SCORE_COLUMNS, SETTINGS, EvaluationContext, score_results, summarize
+from .scoring import SCORE_COLUMNS, SETTINGS, EvaluationContext, score_results, summarize, unique_names
 
 __all__ = ["evaluate", "benchmark", "versions", "dataset_facts", "task_facts", "write_csv", "jsonable"]
 
@@ -158,16 +157,6 @@ def estimator_failures(results_path, top=10) -> dict:
     return {"n": int(sum(counts.values())), "reasons": dict(ranked[:top])}
 
 
-def _unique_names(results):
-    """Two files naming the same method become ``name`` and ``name-2``."""
-    seen, out = {}, []
-    for res in results:
-        n = seen.get(res.method, 0)
-        seen[res.method] = n + 1
-        out.append(replace(res, method=f"{res.method}-{n + 1}") if n else res)
-    return out
-
-
 def _agreements(ctx, controlled, log) -> dict:
     """Per task: its model against its controlled experiment (``controlled.agreement``)."""
     from .controlled import agreement
@@ -190,7 +179,7 @@ def _offaxis_agreements(ctx, files, log) -> dict:
     p is the scoring model's at each point; beside it the paper's model's headline measures on
     the same points when the scoring model is another (issue 17: a Brier score below the paper's).
     """
-    from ..sampling.offaxis import measures_of_rows, read_offaxis
+    from .offaxis import measures_of_rows, read_offaxis
     from ..success import PAPER_ESTIMATOR, load_task_model
     from ..success.task_models import estimator_of
 
@@ -269,7 +258,7 @@ def _draw_figures(out, rows, ctx, controlled, log, offaxis=None):
 
 def _offaxis_figure(measures, task, stem) -> list[Path]:
     """The reliability diagram of a task's off-axis points under the scoring model (PNG and PDF)."""
-    from ..sampling.offaxis import plot_reliability
+    from .offaxis import plot_reliability
 
     stem = Path(stem)
     stem.parent.mkdir(parents=True, exist_ok=True)
@@ -410,7 +399,7 @@ def _evaluate(dataset, results, out, *, models, targets, n_boot, seed, bop_error
     for item in results:
         name, path = item if isinstance(item, tuple) else (None, item)
         loaded.append(read_results(path, method=name, obj_id=obj_id))
-    loaded = _unique_names(loaded)
+    loaded = unique_names(loaded)
     rows, files, defects, log = [], [], [], []
     n_slots = int(sum(t.inst_count for t in targets))
     bar = progress_bar(n_slots * len(loaded), "evaluate") if progress else None

@@ -5,7 +5,7 @@ each axis through the canonical grasp (``taskpose validate``). Its rates are
 facts of the task, not of a model, so any model of the same task can be held
 against them: the mean |p − rate| per axis, and the share of points where p
 lies inside the rate's 95 % Clopper-Pearson interval, judged against the goal
-of a validated model (``taskpose.sampling.validate.goal_verdict``).
+of a validated model (``taskpose.stats.goal_verdict``).
 """
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..inputs import header_entry
-from ..sampling.validate import clopper_pearson, goal_verdict
+from ..stats import clopper_pearson, goal_verdict
 from ..tasks import AXES
 from .figures import read_controlled
 

@@ -37,7 +37,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,9 +44,10 @@ import numpy as np
 
 from .. import __version__
 from ..errors import InputError
-from ..files import append_durably, atomic_write, exclusive_lock, sha256_file
-from ..inputs import header_entry
-from ..parallel import item_seed, make_executor, progress_bar
+from ..files import atomic_write, exclusive_lock, sha256_file
+from ..parallel import progress_bar
+from ..sampling.plan import AttemptPlan, describe_option, log_cell, open_attempt_log
+from ..sampling.runner import Job
 from ..tasks import AXES
 from . import metrics
 
@@ -149,12 +149,6 @@ def ground_truth_fingerprint(dataset) -> str:
     return h.hexdigest()
 
 
-def _describe(obj) -> str:
-    """A setup option in the log's header: functions by their import name, stable across runs."""
-    name = getattr(obj, "__qualname__", None)
-    return f"{obj.__module__}:{name}" if name and hasattr(obj, "__module__") else repr(obj)
-
-
 def _row_seed(seed: int, key: tuple) -> int:
     digest = hashlib.sha256(json.dumps([int(seed), *map(str, key)]).encode()).digest()
     return int.from_bytes(digest[:8], "little") & (2**63 - 1)
@@ -228,22 +222,12 @@ def _plan_sha256(rows) -> str:
     return h.hexdigest()
 
 
-def _fmt(v) -> str:
-    if isinstance(v, (bool, np.bool_)):
-        return str(int(v))
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        return "nan" if math.isnan(v) else repr(float(v))
-    return str(v)
-
-
 def _log_line(job: int, row: PlannedRow, trial: int, a) -> str:
     f = a.forces
     cells = [job, row.method, row.scene_id, row.im_id, row.obj_id, row.slot, row.task, trial,
              *np.asarray(a.theta, dtype=np.float64), int(a.y), a.status, a.reason.replace(",", ";"),
              f.get("grasp", math.nan), f.get("carry", math.nan), f.get("install", math.nan), a.err_t, a.err_r, a.seed]
-    return ",".join(_fmt(c) for c in cells) + "\n"
+    return ",".join(log_cell(c) for c in cells) + "\n"
 
 
 def _read_log(path: Path):
@@ -263,29 +247,14 @@ def _read_log(path: Path):
     return meta, rows, end
 
 
-def _round_jobs(rows, trials: int, outcomes: dict, round_index: int):
-    """The (row, trial) jobs of one round: K trials per executed row in round 0, then the invalid ones again."""
-    jobs = []
-    for r in rows:
-        if r.executed != "yes":
-            continue
-        got = outcomes.get(r.key, [])
-        valid = sum(v for _, v in got)
-        if round_index == 0:
-            jobs.extend((r, t) for t in range(trials))
-        elif valid < trials:
-            jobs.extend((r, len(got) + t) for t in range(trials - valid))
-    return jobs
-
-
-def _teach_all(tasks: dict, setup: str, options: tuple, seed: int) -> dict:
+def _teach_all(tasks: dict, setup: str, options: tuple, seed: int, setups) -> dict:
     """Build every task's cell and teach its marker-to-grasp offset, before any attempt is logged."""
-    from ..sampling.runner import SamplingError, _cached_setup, teach
+    from ..sampling.runner import SamplingError, teach
 
     taught = {}
     for name, task in sorted(tasks.items()):
         try:
-            cell = _cached_setup(task, setup, options)
+            cell = setups.get(task, setup, options)
             taught[name] = (teach(cell, seed), cell.name, str(cell.version))
         except InputError:
             raise
@@ -311,7 +280,8 @@ def execute(dataset, results, out, *, trials: int = 10, seed: int = 0, outside: 
     trials : int, valid attempts per estimate (K)
     seed : int, run seed; each row's attempts use ``item_rng(row seed, trial)``
     outside : int or None, cap on rows beyond the limits executed per task (see ``plan_execution``)
-    setup : "sim", "scripted" or "package.module:factory" (a real cell; ``sampling.runner.make_setup``)
+    setup : a setup name ("sim", "scripted", a plugin's) or "package.module:factory" (a real cell;
+        ``taskpose.setups.make_setup``)
     setup_options : dict of keyword arguments of the setup factory
     executor / workers : where attempts run (``taskpose.parallel``)
     progress : show a progress bar
@@ -320,9 +290,9 @@ def execute(dataset, results, out, *, trials: int = 10, seed: int = 0, outside: 
     -------
     ExecutionResult
     """
-    from ..sampling.runner import _options_tuple
-    from .benchmark import _unique_names
+    from ..sampling.runner import SetupCache, options_key
     from .results import read_results
+    from .scoring import unique_names
     from .truth import write_executed
 
     if int(trials) < 1:
@@ -335,34 +305,38 @@ def execute(dataset, results, out, *, trials: int = 10, seed: int = 0, outside: 
     for item in results:
         name, path = item if isinstance(item, tuple) else (None, item)
         loaded.append(read_results(path, method=name))
-    loaded = _unique_names(loaded)
+    loaded = unique_names(loaded)
     rows = plan_execution(dataset, loaded, outside=outside, seed=seed)
     tasks = {name: t for name, t in (dataset.tasks() or {}).items() if any(r.task == name for r in rows)}
-    options = _options_tuple(setup_options)
+    options = options_key(setup_options)
     meta = {"format": EXECUTION_LOG_FORMAT, "dataset": str(getattr(dataset, "root", "")),
             "dataset_sha256": ground_truth_fingerprint(dataset), "plan_sha256": _plan_sha256(rows),
             "results": ";".join(f"{r.method}={Path(r.path).name}:"
                                 f"{sha256_file(r.path) if Path(r.path).is_file() else '-'}" for r in loaded),
             "trials": str(int(trials)), "seed": str(int(seed)), "setup": setup,
-            "setup_options": json.dumps([list(o) for o in options], default=_describe),
+            "setup_options": json.dumps([list(o) for o in options], default=describe_option),
             "outside": "all" if outside is None else str(int(outside)), "taskpose_version": __version__}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     log_path, executed_path, summary_path = out / "executions.csv", out / "executed.csv", out / "execution.json"
+    setups = SetupCache()
     with exclusive_lock(log_path):
-        meta, logged, T_flat = _open_log(log_path, meta, tasks, setup, options, seed)
-        jobs = _Jobs(rows, int(trials), tasks, setup, options, T_flat)
-        bar = progress_bar(total=jobs.first_round, desc="execute", unit="attempt") if progress else None
-        own = executor is None
+        meta, logged, T_flat = _open_log(log_path, meta, tasks, setup, options, seed, setups)
+        plan = AttemptPlan([r for r in rows if r.executed == "yes"], int(trials), MAX_ROUNDS, key=_row_key,
+                           describe=_row_key)
+
+        def job(row, trial):
+            return Job(tasks[row.task], setup, options, T_flat[row.task], row.seed, trial, row.theta)
+
+        bar = progress_bar(total=plan.first_round, desc="execute", unit="attempt") if progress else None
         try:
             with open(log_path, "a", encoding="utf-8") as fh:
-                outcomes, run, seconds = _run_rounds(jobs, logged, log_path, fh,
-                                                     lambda: executor or make_executor(workers), bar)
+                done = plan.run(logged, job=job, line=_log_line, fh=fh, log_path=log_path, executor=executor,
+                                workers=workers, setups=setups, bar=bar)
         finally:
             if bar is not None:
                 bar.close()
-            if own and jobs.executor is not None:
-                jobs.executor.close()
+    outcomes, run, seconds = done.outcomes, done.run, done.seconds
     table = _executed_rows(rows, outcomes)
     write_executed(executed_path, table, meta)
     summary = _summary(table, meta, run, seconds)
@@ -375,102 +349,31 @@ def execute(dataset, results, out, *, trials: int = 10, seed: int = 0, outside: 
                            attempts_run=run, seconds=seconds)
 
 
-def _open_log(log_path: Path, meta: dict, tasks: dict, setup: str, options: tuple, seed: int):
+def _row_key(row: PlannedRow) -> tuple:
+    return row.key
+
+
+def _open_log(log_path: Path, meta: dict, tasks: dict, setup: str, options: tuple, seed: int, setups):
     """Resume the log at ``log_path`` if it holds this run, else teach every cell and write a new header.
 
     Returns
     -------
     meta : the log's header; logged : its attempt rows; T_flat : task -> T_marker_grasp (16 floats)
     """
-    if log_path.is_file() and log_path.stat().st_size > 0:
-        old, logged, end = _read_log(log_path)
-        differ = [k for k in RESUME_KEYS if old.get(k) != meta[k]]
-        if differ:
-            raise InputError("already holds an execution of other results or parameters ("
-                             + ", ".join(f"{k}: {old.get(k)!r} there, {meta[k]!r} now" for k in differ)
-                             + "); choose another output folder", path=log_path)
-        if end < log_path.stat().st_size:
-            with open(log_path, "r+b") as fh:  # the partial row of a killed run: cut, it is run again
-                fh.truncate(end)
-        return old, logged, {name: tuple(float(v) for v in old[f"T_marker_grasp.{name}"].split()) for name in tasks}
-    meta = dict(meta)
-    for name, (T, cell_name, version) in _teach_all(tasks, setup, options, seed).items():
-        meta[f"T_marker_grasp.{name}"] = " ".join(repr(float(v)) for v in T.ravel())
-        meta[f"cell.{name}"] = f"{cell_name} {version}"
-    with atomic_write(log_path) as fh:
-        for key, value in meta.items():
-            fh.write(f"# {key}: {value}\n")
-        fh.write(",".join(LOG_COLUMNS) + "\n")
-    return meta, [], {name: tuple(float(v) for v in meta[f"T_marker_grasp.{name}"].split()) for name in tasks}
+    def start(meta):
+        for name, (T, cell_name, version) in _teach_all(tasks, setup, options, seed, setups).items():
+            meta[f"T_marker_grasp.{name}"] = " ".join(repr(float(v)) for v in T.ravel())
+            meta[f"cell.{name}"] = f"{cell_name} {version}"
+        return meta
 
-
-class _Jobs:
-    """The attempts of a run, round by round: (row, trial) pairs and the ``Job`` that runs each."""
-
-    def __init__(self, rows, trials, tasks, setup, options, T_flat):
-        self.rows, self.trials, self.tasks, self.setup, self.options, self.T_flat = (
-            rows, trials, tasks, setup, options, T_flat)
-        self.first_round = sum(r.executed == "yes" for r in rows) * trials
-        self.executor = None
-
-    def job(self, row, trial):
-        from ..sampling.runner import Job
-
-        return Job(self.tasks[row.task], self.setup, self.options, self.T_flat[row.task], row.seed, trial, row.theta)
-
-
-def _run_rounds(jobs: _Jobs, logged, log_path, fh, make, bar):
-    """Every round's attempts: those the log already holds are replayed (and checked), the rest run and logged.
-
-    Attempts are logged in the round's order whatever order they finish in, so a resumed log
-    equals an uninterrupted one; ``make()`` gives the executor when the first attempt must run.
-
-    Returns
-    -------
-    outcomes : dict row key -> [(y, valid)] in trial order
-    run : int, attempts run here; seconds : float, their wall time
-    """
-    from ..sampling.runner import run_jobs
-
-    outcomes, n_done, run, seconds = {}, 0, 0, 0.0
-    for round_index in range(MAX_ROUNDS):
-        todo = _round_jobs(jobs.rows, jobs.trials, outcomes, round_index)
-        if not todo:
-            break
-        replayed = 0
-        while n_done < len(logged) and replayed < len(todo):
-            (row, trial), rec = todo[replayed], logged[n_done]
-            if rec["job"] != n_done or rec["key"] != row.key or rec["trial"] != trial:
-                raise InputError(f"attempt {n_done} does not match the plan (expected {row.key} trial {trial}); "
-                                 "the log was written by another run", path=log_path)
-            outcomes.setdefault(row.key, []).append((rec["y"], rec["valid"]))
-            n_done, replayed = n_done + 1, replayed + 1
-            if bar is not None and round_index == 0:
-                bar.update(1)
-        todo = todo[replayed:]
-        if not todo:
-            continue
-        position = {item_seed(row.seed, trial): k for k, (row, trial) in enumerate(todo)}
-        if len(position) != len(todo):
-            raise InputError("two attempts of this run share a seed; choose another seed", field="seed")
-        jobs.executor = jobs.executor or make()
-        pending, next_pos, t0 = {}, 0, time.perf_counter()
-        for a in run_jobs(jobs.executor, [jobs.job(row, trial) for row, trial in todo]):
-            pending[position[a.seed]] = a
-            while next_pos in pending:
-                (row, trial), a = todo[next_pos], pending.pop(next_pos)
-                append_durably(fh, _log_line(n_done, row, trial, a))
-                outcomes.setdefault(row.key, []).append((int(a.y), a.valid))
-                n_done, next_pos, run = n_done + 1, next_pos + 1, run + 1
-                if bar is not None and round_index == 0:
-                    bar.update(1)
-        seconds += time.perf_counter() - t0
-    return outcomes, run, seconds
+    meta, logged = open_attempt_log(log_path, meta, _read_log, RESUME_KEYS, LOG_COLUMNS, start,
+                                    "already holds an execution of other results or parameters")
+    return meta, logged, {name: tuple(float(v) for v in meta[f"T_marker_grasp.{name}"].split()) for name in tasks}
 
 
 def _executed_rows(rows, outcomes) -> list[dict]:
     """The rows of ``executed.csv``: each estimate's valid trials, successes, rate and 95 % interval."""
-    from ..sampling.validate import clopper_pearson
+    from ..stats import clopper_pearson
 
     table = []
     for r in rows:

@@ -271,7 +271,7 @@ def fig_model_slices(model, task, stem, controlled=None, n=201, title=None):
             x = np.asarray(cv) * scale
             ax.plot(x, rate, "o-", color="gold", ms=4, label="measured")
             if np.all(trials >= 2):  # counted trials: the rate's 95% Clopper-Pearson interval
-                from ..sampling.validate import clopper_pearson
+                from ..stats import clopper_pearson
 
                 lo_ci, hi_ci = clopper_pearson(np.rint(rate * trials), trials)
                 ax.errorbar(x, rate, yerr=np.clip([rate - lo_ci, hi_ci - rate], 0, None), fmt="none",

@@ -161,7 +161,7 @@ def _results_table(doc, defects):
 
 def _controlled_table(doc):
     """Each task model against its controlled experiments: the validation of paper Fig. 1."""
-    from ..sampling.validate import GOAL_INSIDE, GOAL_MAE
+    from ..stats import GOAL_INSIDE, GOAL_MAE
 
     ctl = doc.get("controlled") or {}
     if not ctl:
@@ -193,7 +193,7 @@ def _controlled_table(doc):
 
 def _offaxis_table(doc):
     """Each task's scoring model against held-out off-axis points (issue 17, measure 2)."""
-    from ..sampling.offaxis import BIN_MIN_POINTS, GOAL_BIN_GAP
+    from ..stats import BIN_MIN_POINTS, GOAL_BIN_GAP
 
     off = doc.get("offaxis") or {}
     if not off:

@@ -14,7 +14,7 @@ others.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import stats
@@ -22,7 +22,7 @@ from scipy import stats
 from . import metrics
 from .matching import match_estimates
 
-__all__ = ["SETTINGS", "SCORE_COLUMNS", "EvaluationContext", "score_results", "summarize",
+__all__ = ["SETTINGS", "SCORE_COLUMNS", "EvaluationContext", "score_results", "summarize", "unique_names",
            "bootstrap_ci", "best_fraction_mean", "symmetries_from_model_info"]
 
 SETTINGS = ("single", "multi", "occ")
@@ -204,6 +204,25 @@ class EvaluationContext:
 
     def error(self, T_est, T_gt, obj_id) -> float:
         return metrics.adc(T_est, T_gt, self.points(obj_id))
+
+
+def unique_names(results) -> list:
+    """The results with unique method names: two files naming the same method become ``name`` and ``name-2``.
+
+    Parameters
+    ----------
+    results : list of ``Results`` (``evaluation.results.read_results``)
+
+    Returns
+    -------
+    list of ``Results``, in the same order
+    """
+    seen, out = {}, []
+    for res in results:
+        n = seen.get(res.method, 0)
+        seen[res.method] = n + 1
+        out.append(replace(res, method=f"{res.method}-{n + 1}") if n else res)
+    return out
 
 
 def _empty_row(method, a):

@@ -29,7 +29,7 @@ import numpy as np
 from .. import se3
 from ..parallel import item_rng, item_seed
 from ..tasks import STAGES
-from .setup import Setup, SetupFault
+from ..setups.protocol import Setup, SetupFault
 
 __all__ = ["Attempt", "DESIGNS", "sample_displacement", "grasp_command", "install_errors", "teach_marker_grasp",
            "run_attempt", "attempt", "TEACH_INDEX", "MarkerNotSeen"]
@@ -160,7 +160,7 @@ def teach_marker_grasp(setup: Setup, rng, detections: int = 5) -> np.ndarray:
     -------
     T_marker_grasp : (4, 4) float
     """
-    from .marker import average_poses
+    from ..setups.marker import average_poses
 
     setup.reset(rng)
     seen = [setup.detect_marker() for _ in range(max(1, int(detections)))]

@@ -1,16 +1,16 @@
 """Running Algorithm 1 many times: setups per process, parallel attempts, the durable log.
 
 ``collect_samples`` is what ``taskpose sample`` calls. Attempts run in the
-executor's processes (``taskpose.parallel``); each process builds its setup
-once (``_SETUPS`` cache) and every attempt draws from its own stream
-``item_rng(seed, index)``, so the result of attempt k does not depend on the
-process it ran in. The parent writes attempts in index order (holding back
-those that finish early), so the log is the same for any number of workers,
-and stops after the attempt that brings the valid samples to ``n``.
+executor's processes (``taskpose.parallel``); each process builds a setup once
+(its ``SetupCache``: the run's own in the parent, the worker's in a worker
+process) and every attempt draws from its own stream ``item_rng(seed, index)``,
+so the result of attempt k does not depend on the process it ran in. The
+parent writes attempts in index order (holding back those that finish early),
+so the log is the same for any number of workers, and stops after the attempt
+that brings the valid samples to ``n``.
 """
 from __future__ import annotations
 
-import importlib
 import itertools
 import time
 from dataclasses import dataclass
@@ -20,15 +20,16 @@ import numpy as np
 
 from ..errors import InputError
 from ..parallel import item_rng, make_executor, progress_bar
+from ..setups.protocol import Setup
+from ..setups.registry import make_setup
 from ..tasks import Task, load_task
 from .active import ActiveDesign, ActiveSampler
 from .log import SampleLog, open_log, run_metadata
 from .procedure import DESIGNS, TEACH_INDEX, Attempt, MarkerNotSeen, attempt, sample_displacement, teach_marker_grasp
-from .setup import Setup
 
-__all__ = ["make_setup", "SETUP_KINDS", "SamplingError", "teach", "collect_samples", "run_jobs", "Job"]
+__all__ = ["make_setup", "SetupCache", "worker_setups", "options_key", "SamplingError", "teach", "collect_samples",
+           "run_jobs", "Job"]
 
-SETUP_KINDS = ("sim", "scripted")
 #: Stop a run when this many attempts in a row were invalid: the cell is not working.
 MAX_CONSECUTIVE_INVALID = 200
 _TEACH_TRIES = 10
@@ -38,45 +39,48 @@ class SamplingError(RuntimeError):
     """The cell cannot produce samples (the marker never seen, every attempt faulting)."""
 
 
-def make_setup(task, kind: str = "sim", **options) -> Setup:
-    """A cell for ``task``: ``"sim"`` (``taskpose.sim.make_setup``, imported here, lazily),
-    ``"scripted"`` (``ScriptedSetup``) or ``"package.module:factory"`` (a real cell's factory,
-    called as ``factory(task, **options)``).
+def options_key(options) -> tuple:
+    """A setup's keyword options as a hashable, picklable key: sorted ``(name, value)`` pairs."""
+    return tuple(sorted((options or {}).items()))
+
+
+class SetupCache:
+    """The setups one process has built, by (task, setup, options), kept for the cache's lifetime.
+
+    A run (``collect_samples``, ``validate``, ``run_offaxis``, ``evaluation.execute``)
+    owns one: the cell it teaches and names in its log is the one its in-process
+    attempts use. A worker process owns one for as long as it lives: a cache sent
+    to a worker (pickled with ``run_jobs``' shared context) arrives there as that
+    worker's own, so each worker builds a cell once, not once per chunk of attempts.
     """
-    task = task if isinstance(task, Task) else load_task(task)
-    if kind == "sim":
-        from .. import sim
 
-        if not hasattr(sim, "make_setup"):
-            raise InputError("the simulated setups (taskpose.sim.make_setup) are not available")
-        return sim.make_setup(task, **options)
-    if kind == "scripted":
-        from .scripted import ScriptedSetup
+    def __init__(self):
+        self._setups: dict = {}
 
-        return ScriptedSetup(task, **options)
-    if ":" in kind:
-        module, _, name = kind.partition(":")
-        try:
-            factory = getattr(importlib.import_module(module), name)
-        except (ImportError, AttributeError) as exc:
-            raise InputError(f"cannot load setup factory {kind!r}: {exc}", field="setup") from None
-        return factory(task, **options)
-    raise InputError(f"unknown setup {kind!r}; expected one of {list(SETUP_KINDS)} or module:factory",
-                     field="setup")
+    def get(self, task: Task, kind: str, options: tuple = ()) -> Setup:
+        """The setup ``make_setup(task, kind, **dict(options))``, built on the first call with these arguments."""
+        key = (task.sha256, kind, options)
+        if key not in self._setups:
+            self._setups[key] = make_setup(task, kind, **dict(options))
+        return self._setups[key]
+
+    def __len__(self) -> int:
+        return len(self._setups)
+
+    def __reduce__(self):
+        # the setups stay in the process that built them; the receiving process uses its own cache
+        return (worker_setups, ())
 
 
-_SETUPS: dict = {}
+_WORKER_CACHE: SetupCache | None = None
 
 
-def _setup_key(task: Task, kind: str, options: tuple):
-    return (task.sha256, kind, options)
-
-
-def _cached_setup(task: Task, kind: str, options: tuple) -> Setup:
-    key = _setup_key(task, kind, options)
-    if key not in _SETUPS:
-        _SETUPS[key] = make_setup(task, kind, **dict(options))
-    return _SETUPS[key]
+def worker_setups() -> SetupCache:
+    """This process's cache as a worker: made when the first chunk of attempts arrives, kept until the process ends."""
+    global _WORKER_CACHE
+    if _WORKER_CACHE is None:
+        _WORKER_CACHE = SetupCache()
+    return _WORKER_CACHE
 
 
 @dataclass(frozen=True)
@@ -92,41 +96,44 @@ class Job:
     theta: tuple | None = None
 
 
-def _run_job(job: Job) -> Attempt:
-    setup = _cached_setup(job.task, job.kind, job.options)
+def _run_job(setups: SetupCache, job: Job) -> Attempt:
+    setup = setups.get(job.task, job.kind, job.options)
     T = np.array(job.T_marker_grasp, dtype=np.float64).reshape(4, 4)
     return attempt(setup, T, job.seed, job.index, None if job.theta is None else np.array(job.theta))
 
 
 def _run_item(context: tuple, item) -> Attempt:
-    """One attempt from the run's shared ``(task, kind, options, T_marker_grasp, seed)`` and
+    """One attempt from the run's shared ``(setups, task, kind, options, T_marker_grasp, seed)`` and
     ``(index, theta)``, or a whole ``Job``."""
+    setups = context[0]
     if isinstance(item, Job):
-        return _run_job(item)
-    task, kind, options, T_marker_grasp, seed = context
+        return _run_job(setups, item)
+    _, task, kind, options, T_marker_grasp, seed = context
     index, theta = item
-    return _run_job(Job(task, kind, options, T_marker_grasp, seed, index, theta))
+    return _run_job(setups, Job(task, kind, options, T_marker_grasp, seed, index, theta))
 
 
-def run_jobs(executor, jobs, remaining=None):
+def run_jobs(executor, jobs, remaining=None, setups: SetupCache | None = None):
     """Run jobs on ``executor``; yields Attempts in completion order (a generator; close it to stop).
 
     What the jobs have in common (task, setup, grasp, seed: those of the first job) is
     sent once per worker; each chunk carries only indices and displacements. Chunks
     are sized from the measured seconds per attempt (``chunksize="auto"``);
     ``remaining()``, when given, is the number of attempts still expected to be
-    needed, so that the last chunks are small.
+    needed, so that the last chunks are small. ``setups``: the run's ``SetupCache``,
+    whose cells in-process attempts use (default: a new one); worker processes use their own.
     """
     total = len(jobs) if hasattr(jobs, "__len__") else None
     jobs = iter(jobs)
     first = next(jobs, None)
     if first is None:
         return
-    context = (first.task, first.kind, first.options, first.T_marker_grasp, first.seed)
+    setups = SetupCache() if setups is None else setups
+    context = (setups, first.task, first.kind, first.options, first.T_marker_grasp, first.seed)
 
     def items():
         for job in itertools.chain([first], jobs):
-            same = (job.task is context[0] and (job.kind, job.options, job.T_marker_grasp, job.seed) == context[1:])
+            same = (job.task is context[1] and (job.kind, job.options, job.T_marker_grasp, job.seed) == context[2:])
             yield (job.index, job.theta) if same else job
 
     # ~0.1 s per simulated attempt until measured
@@ -144,10 +151,6 @@ def teach(setup: Setup, seed: int) -> np.ndarray:
         except MarkerNotSeen:
             continue
     raise SamplingError(f"the marker was not seen in {_TEACH_TRIES} tries; cannot teach the canonical grasp")
-
-
-def _options_tuple(options) -> tuple:
-    return tuple(sorted((options or {}).items()))
 
 
 def design_theta(limits, seed: int, index: int, design: str):
@@ -175,7 +178,7 @@ def collect_samples(task, n: int, out, *, seed: int = 0, setup: str = "sim", set
     n : int, valid samples wanted (invalid attempts are logged but not counted)
     out : path of the sample log
     seed : int, run seed; attempt k uses ``item_rng(seed, k)``
-    setup : "sim", "scripted" or "module:factory" (see ``make_setup``)
+    setup : a setup name ("sim", "scripted", a plugin's) or "module:factory" (``taskpose.setups.make_setup``)
     setup_options : dict of keyword arguments for the setup factory (must be picklable with workers)
     design : SampleRandomDisplacement's design, "centred" (half uniform in the limits, half a
         normal around the canonical grasp), "uniform" (see ``sample_displacement``) or "active"
@@ -201,8 +204,9 @@ def collect_samples(task, n: int, out, *, seed: int = 0, setup: str = "sim", set
         raise InputError(f"active design parameters given for the {design} design", field="design")
     if design == "active":
         active = active if active is not None else ActiveDesign()
-    options = _options_tuple(setup_options)
-    local = _cached_setup(task, setup, options)
+    options = options_key(setup_options)
+    setups = SetupCache()
+    local = setups.get(task, setup, options)
     meta = run_metadata(task, local.name, local.version, seed, np.eye(4))
     meta["design"] = design
     if design == "active":
@@ -269,14 +273,14 @@ def collect_samples(task, n: int, out, *, seed: int = 0, setup: str = "sim", set
             if sampler is None:
                 jobs = (Job(task, setup, options, T_flat, int(seed), k, design_theta(task.limits, seed, k, design))
                         for k in itertools.count(log.next_index))
-                write(run_jobs(executor, jobs, remaining=remaining))
+                write(run_jobs(executor, jobs, remaining=remaining, setups=setups))
             while sampler is not None and log.n_valid < n:
                 # one block at a time: its displacements need the outcomes of every attempt before it
                 k0 = log.next_index
                 _, first, stop = active.block(k0)
                 thetas = sampler.thetas(first, stop)[k0 - first:]
                 jobs = (Job(task, setup, options, T_flat, int(seed), k0 + j, theta) for j, theta in enumerate(thetas))
-                write(run_jobs(executor, jobs, remaining=lambda: remaining(stop)))
+                write(run_jobs(executor, jobs, remaining=lambda: remaining(stop), setups=setups))
         finally:
             if bar is not None:
                 bar.close()

@@ -19,9 +19,9 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from .. import se3
+from ..setups.marker import MarkerSpec, camera_matrix, detect_marker_pose, render_marker_view
+from ..setups.protocol import Check, SetupFault, StageOutcome
 from ..tasks import Task
-from .marker import MarkerSpec, camera_matrix, detect_marker_pose, render_marker_view
-from .setup import Check, SetupFault, StageOutcome
 
 __all__ = ["ScriptedSetup", "gaussian_success", "OUTCOMES"]
 
@@ -69,7 +69,7 @@ class ScriptedSetup:
         Standard deviations (m, rad) of Gaussian noise on each detected marker pose.
     render : bool
         Render the marker into a synthetic 640x480 image and detect it with
-        ``taskpose.sampling.marker`` instead of returning the exact pose.
+        ``taskpose.setups.marker`` instead of returning the exact pose.
     placement : (float, float)
         Half ranges (m, rad) of the part's random placement on the table per attempt.
     """

@@ -14,62 +14,19 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.stats import beta
 
 from ..errors import InputError
 from ..files import atomic_write
 from ..parallel import make_executor
+from ..stats import clopper_pearson, goal_verdict
 from ..tasks import AXES, Task, load_task
 from .log import COLUMNS, format_row, run_metadata
-from .runner import Job, _cached_setup, _options_tuple, run_jobs, teach
+from .runner import Job, SetupCache, options_key, run_jobs, teach
 
-__all__ = ["GOAL_MAE", "GOAL_INSIDE", "clopper_pearson", "goal_verdict", "axis_grid", "ValidationResult", "validate",
-           "write_validation", "plot_validation"]
-
-#: The goal of a validated model: mean |p − rate| at most this on every axis ...
-GOAL_MAE = 0.1
-#: ... and p inside the rate's 95 % interval at this share of the points or more.
-GOAL_INSIDE = 0.9
+__all__ = ["axis_grid", "ValidationResult", "validate", "write_validation", "plot_validation"]
 
 #: Attempts at a point are re-run until ``trials`` are valid, at most this many rounds.
 MAX_ROUNDS = 5
-
-
-def clopper_pearson(successes, trials, confidence: float = 0.95):
-    """Exact (Clopper-Pearson) binomial interval.
-
-    low = B⁻¹(α/2; s, n − s + 1) (0 when s = 0), high = B⁻¹(1 − α/2; s + 1, n − s) (1 when s = n),
-    with B⁻¹ the beta quantile and α = 1 − confidence (Clopper & Pearson 1934).
-
-    Parameters
-    ----------
-    successes, trials : int or array of int
-    confidence : float
-
-    Returns
-    -------
-    low, high : float or arrays
-    """
-    s = np.asarray(successes, dtype=np.float64)
-    n = np.asarray(trials, dtype=np.float64)
-    if np.any(n < 1) or np.any(s < 0) or np.any(s > n):
-        raise ValueError("need 0 <= successes <= trials and trials >= 1")
-    a = 1.0 - confidence
-    with np.errstate(invalid="ignore"):
-        low = np.where(s > 0, beta.ppf(a / 2, s, n - s + 1), 0.0)
-        high = np.where(s < n, beta.ppf(1 - a / 2, s + 1, n - s), 1.0)
-    if low.ndim == 0:
-        return float(low), float(high)
-    return low, high
-
-
-def goal_verdict(per_axis_mae, inside_share) -> dict:
-    """The validation goal judged on the per-axis mean errors and the share of points inside.
-
-    An axis without a measured point has a NaN error and fails the goal."""
-    worst = float(np.max(per_axis_mae))
-    return {"max_mae": worst, "inside_share": float(inside_share), "goal_mae": GOAL_MAE, "goal_inside": GOAL_INSIDE,
-            "met": bool(worst <= GOAL_MAE and inside_share >= GOAL_INSIDE)}
 
 
 def axis_grid(limits, points: int) -> list[np.ndarray]:
@@ -147,8 +104,9 @@ def validate(task, model, *, trials: int = 10, points: int = 9, seed: int = 0, s
         from ..success import load_task_model
 
         model = load_task_model(model)
-    options = _options_tuple(setup_options)
-    local = _cached_setup(task, setup, options)
+    options = options_key(setup_options)
+    setups = SetupCache()
+    local = setups.get(task, setup, options)
     T = tuple(float(v) for v in teach(local, seed).ravel())
     grid = axis_grid(task.limits, points)
     targets = []                                   # (axis, value) per grid point
@@ -173,7 +131,7 @@ def validate(task, model, *, trials: int = 10, points: int = 9, seed: int = 0, s
                     next_index += 1
             if not jobs:
                 break
-            for a in run_jobs(executor, jobs):
+            for a in run_jobs(executor, jobs, setups=setups):
                 j = owner[a.index]
                 attempts.append(a)
                 if a.valid:

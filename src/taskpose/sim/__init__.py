@@ -1,4 +1,4 @@
-"""taskpose.sim: MuJoCo cells of the paper's four tasks, implementing ``taskpose.sampling.Setup``.
+"""taskpose.sim: MuJoCo cells of the paper's four tasks, implementing ``taskpose.setups.Setup``.
 
 ``make_setup(task, **options)`` builds the cell of a built-in task (its part
 names the cell); see :mod:`taskpose.sim.cell` for the robot program and

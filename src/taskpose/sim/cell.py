@@ -1,4 +1,4 @@
-"""A MuJoCo cell that runs one task and implements ``taskpose.sampling.setup.Setup``.
+"""A MuJoCo cell that runs one task and implements ``taskpose.setups.Setup``.
 
 The robot program (paper Sec. 4: approach, close, lift, carry, descend,
 release, retreat) is a fixed sequence of waypoints; only the grasp waypoint
@@ -39,7 +39,7 @@ Friction is Coulomb, rubber pads 1.0, with noslip: a part grasped off stays off.
 DetectMarker, the installed pose (tasks 1-3) and the plate's place in the
 container (task 4, Algorithm 1's SuccessfulInstall from the marker) come from
 the wrist camera: the cell renders the scene (``MUJOCO_GL=egl``), adds sensor
-noise and detects the ArUco marker with ``taskpose.sampling.marker``. The true
+noise and detects the ArUco marker with ``taskpose.setups.marker``. The true
 pose is only logged (``diagnosis``), never judged.
 
 Per-attempt variation
@@ -95,7 +95,7 @@ from ..parts import part_spec
 from ..parts.catalog import DEFAULT_PART_VERSION, FlangedPart, _check_version
 from ..parts.fixtures import CONTAINER, installed_offset
 from ..parts.gripper import PGN100, finger_spec, tcp_offset
-from ..sampling.setup import Check, SetupFault, StageOutcome
+from ..setups.protocol import Check, SetupFault, StageOutcome
 from ..tasks import Task
 from .model import ARM_JOINTS, ARMS, T_FLANGE_HAND, cell_layout, compile_model, ur5_base_pose, ur5_controller_xml
 
@@ -296,7 +296,7 @@ class MujocoCell:
         self.T_world_target = _trans(*self.layout.target)
         self.T_model_marker = _trans(z=self.spec.top + 0.0002)
         self.install_goal = installed_offset(self.part) if isinstance(self.spec, FlangedPart) else np.eye(4)
-        from ..sampling.marker import MarkerSpec, camera_matrix
+        from ..setups.marker import MarkerSpec, camera_matrix
 
         self.marker = MarkerSpec(marker_id=self.layout.marker_id, size=self.layout.marker_size,
                                  quiet_zone=self.layout.marker_quiet)
@@ -827,7 +827,7 @@ class MujocoCell:
         return frames
 
     def _detect(self):
-        from ..sampling.marker import detect_marker_pose
+        from ..setups.marker import detect_marker_pose
 
         frames = self.sensor_frames(self.options.frames)
         return detect_marker_pose(frames, self.K, self.marker, min_frames=max(1, self.options.frames - 1))

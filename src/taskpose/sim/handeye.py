@@ -217,7 +217,7 @@ def solve_hand_eye(T_world_effector, T_sensor_board, *, source: str = "calibrati
     if len(axes) < 2 or np.linalg.matrix_rank(axes, tol=0.05) < 2:
         raise InputError("the views turn the camera about one axis only; AX = XB leaves the "
                          "translation along it unobserved", path=source, field="views")
-    from ..sampling.marker import average_poses
+    from ..setups.marker import average_poses
 
     X = _park(A, B)
     boards = [a @ X @ b for a, b in zip(A, B)]
@@ -239,7 +239,7 @@ def _park(A, B) -> np.ndarray:
 
 def _spread(poses) -> tuple:
     """(m, rad): RMS distance of the poses' translations and rotations from their mean."""
-    from ..sampling.marker import average_poses
+    from ..setups.marker import average_poses
 
     mean = average_poses(poses)
     t = np.array([T[:3, 3] for T in poses])

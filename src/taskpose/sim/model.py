@@ -241,7 +241,7 @@ def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides",
         raise ValueError(f"arm must be one of {ARMS}, got {arm!r}")
     import cv2
 
-    from ..sampling.marker import MarkerSpec, marker_image, texture_side
+    from ..setups.marker import MarkerSpec, marker_image, texture_side
 
     layout = layout or cell_layout(part, arm)
     s = part_spec(part, parts_version)

@@ -15,10 +15,10 @@ from taskpose.evaluation import benchmark as bench
 from taskpose.evaluation.benchmark import evaluate
 from taskpose.evaluation.report import render_report
 from taskpose.evaluation.truth import write_executed
-from taskpose.sampling.offaxis import (BIN_MIN_POINTS, LOG_COLUMNS, centred_points, executed_points,
+from taskpose.evaluation.offaxis import (BIN_MIN_POINTS, LOG_COLUMNS, centred_points, executed_points,
                                        measures_of_rows, offaxis_measures, read_offaxis, run_offaxis,
                                        write_offaxis_csv)
-from taskpose.sampling.runner import _SETUPS, design_theta
+from taskpose.sampling.runner import design_theta
 from taskpose.sampling.scripted import gaussian_success
 from taskpose.tasks import AXES, load_task
 
@@ -43,13 +43,6 @@ class Constant:
         return np.full(len(np.atleast_2d(theta)), float(self.value))
 
 
-@pytest.fixture(autouse=True)
-def _fresh_setups():
-    _SETUPS.clear()
-    yield
-    _SETUPS.clear()
-
-
 def _log_attempts(path):
     """(point, y) of every valid attempt of an off-axis log, read here with the csv module."""
     lines = [line for line in path.read_text().splitlines() if not line.startswith("#")]
@@ -61,10 +54,8 @@ def _log_attempts(path):
 @pytest.fixture(scope="module")
 def exact_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("offaxis")
-    _SETUPS.clear()
     result = run_offaxis(TASK1, Exact(), out, points=150, trials=10, seed=4, setup="scripted", setup_options=OPTIONS,
                          progress=False)
-    _SETUPS.clear()
     return out, result
 
 

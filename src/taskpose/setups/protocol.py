@@ -3,7 +3,8 @@
 The sampling procedure (``taskpose.sampling.procedure``) drives a cell only
 through this protocol and never knows whether it is simulated. A real cell
 (a UR arm with a wrist camera and force readings) implements the same methods
-as a MuJoCo cell (``taskpose.sim``) or the ``ScriptedSetup`` of the tests.
+as a MuJoCo cell (``taskpose.sim``) or the ``ScriptedSetup`` of the tests
+(``taskpose.sampling.scripted``).
 
 One attempt, in the order the procedure calls the methods::
 
@@ -39,9 +40,10 @@ The procedure then records the attempt as *invalid* (not a sample), calls
 force over the limit, wrong pose) are not faults: they are reported in the
 return values and become failures (y = 0).
 
-Factories: a simulated cell is built by ``taskpose.sim.make_setup(task, **options)
--> Setup`` (``task`` a ``taskpose.tasks.Task``); ``taskpose.sampling.make_setup``
-imports ``taskpose.sim`` lazily and calls it.
+Factories: a cell is built by a factory ``factory(task, **options) -> Setup``
+(``task`` a ``taskpose.tasks.Task``), found by name in the registry
+(``taskpose.setups.registry``: ``sim``, ``scripted``, plugins of the entry-point
+group ``taskpose.setups``) or given as ``module:factory``.
 """
 from __future__ import annotations
 
@@ -146,7 +148,7 @@ class Setup(Protocol):
     def detect_marker(self) -> np.ndarray | None:
         """DetectMarker: ``T_sensor_marker`` (4, 4) from the camera, or None if the marker is not seen.
 
-        Implementations take a camera image and call ``taskpose.sampling.marker``
+        Implementations take a camera image and call ``taskpose.setups.marker``
         (``detect_marker_pose``), possibly averaging several frames.
         """
         ...

@@ -36,6 +36,10 @@ Files (``run_offaxis`` writes them into its folder)::
 
 The attempts do not depend on the model: running again into the same folder with
 another model replays every attempt from the log and writes that model's files.
+The rounds, the seeds and the resumption are those of ``taskpose.sampling.plan.AttemptPlan``,
+as ``taskpose execute``'s. The measure lives in ``evaluation`` (not in ``sampling``,
+beside the controlled experiments) because it reads the executed truth (``truth``) and
+the benchmark and report read its files.
 """
 from __future__ import annotations
 
@@ -44,7 +48,6 @@ import hashlib
 import io
 import json
 import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,9 +55,11 @@ import numpy as np
 
 from .. import __version__
 from ..errors import InputError
-from ..files import append_durably, atomic_write, exclusive_lock
+from ..files import atomic_write, exclusive_lock
 from ..inputs import decode_text, header_entry
-from ..parallel import item_seed, make_executor, progress_bar
+from ..parallel import progress_bar
+from ..sampling.plan import AttemptPlan, describe_option, log_cell, open_attempt_log
+from ..stats import BIN_MIN_POINTS, GOAL_BIN_GAP
 from ..tasks import AXES, Task, load_task
 
 __all__ = ["OFFAXIS_FORMAT", "LOG_FORMAT", "POINT_COLUMNS", "DEFAULT_POINTS", "DEFAULT_TRIALS", "BIN_MIN_POINTS",
@@ -72,10 +77,6 @@ RESUME_KEYS = ("format", "task", "sampling_sha256", "setup_kind", "setup_options
 #: Centred points per run (issue 17: at least 200) and valid attempts per point.
 DEFAULT_POINTS = 200
 DEFAULT_TRIALS = 10
-#: A bin of p (tenths) is judged when it holds this many points or more ...
-BIN_MIN_POINTS = 20
-#: ... and its |mean p − mean rate| must then be at most this (issue 17's goal).
-GOAL_BIN_GAP = 0.05
 #: Rounds of attempts: invalid attempts are re-run until every point has its trials, at most this often.
 MAX_ROUNDS = 5
 N_BINS = 10
@@ -137,7 +138,7 @@ def centred_points(task: Task, n: int, seed: int) -> list[OffAxisPoint]:
     -------
     list of OffAxisPoint, source "centred", indices 0..n-1
     """
-    from .procedure import sample_displacement
+    from ..sampling.procedure import sample_displacement
 
     out = []
     for j in range(int(n)):
@@ -164,7 +165,7 @@ def executed_points(task: Task, executed, seed: int, start: int = 0) -> tuple[li
     info : dict, rows of the task used, and those left out: ``outside`` (θ̂ beyond the limits),
         ``not_executed`` (assumed or missing), ``duplicates``, ``other_tasks``
     """
-    from ..evaluation.truth import check_execution_set, read_executed
+    from .truth import check_execution_set, read_executed
 
     items = [executed] if isinstance(executed, (str, Path)) else list(executed)
     points, seen = [], set()
@@ -204,16 +205,6 @@ def _plan_sha256(points, trials: int) -> str:
     return h.hexdigest()
 
 
-def _fmt(v) -> str:
-    if isinstance(v, (bool, np.bool_)):
-        return str(int(v))
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        return "nan" if math.isnan(v) else repr(float(v))
-    return str(v)
-
-
 # ---------------------------------------------------------------------------------------------- the log
 def _read_log(path: Path):
     """Header and complete attempt rows of an off-axis log; the byte length up to its last whole line."""
@@ -237,87 +228,31 @@ def _open_log(path: Path, meta: dict, teach_fn):
 
     Returns (meta, logged rows, T_marker_grasp (4, 4)).
     """
-    if path.is_file() and path.stat().st_size > 0:
-        old, logged, end = _read_log(path)
-        differ = [k for k in RESUME_KEYS if old.get(k) != meta[k]]
-        if differ:
-            raise InputError("holds the off-axis attempts of another run ("
-                             + ", ".join(f"{k}: {old.get(k)!r} there, {meta[k]!r} now" for k in differ)
-                             + "); choose another output folder", path=path)
-        if end < path.stat().st_size:
-            with open(path, "r+b") as fh:  # the partial row of a killed run: cut, it is run again
-                fh.truncate(end)
-        try:
-            T = np.array([float(v) for v in old["T_marker_grasp"].split()], dtype=np.float64).reshape(4, 4)
-        except (KeyError, ValueError):
-            raise InputError("expected 16 numbers", path=path, field="T_marker_grasp") from None
-        return old, logged, T
-    T = teach_fn()
-    meta = {**meta, "T_marker_grasp": " ".join(repr(float(v)) for v in T.ravel())}
-    with atomic_write(path) as fh:
-        for key, value in meta.items():
-            fh.write(f"# {key}: {value}\n")
-        fh.write(",".join(LOG_COLUMNS) + "\n")
-    return meta, [], T
+    def start(meta):
+        T = teach_fn()
+        return {**meta, "T_marker_grasp": " ".join(repr(float(v)) for v in T.ravel())}
+
+    meta, logged = open_attempt_log(path, meta, _read_log, RESUME_KEYS, LOG_COLUMNS, start,
+                                    "holds the off-axis attempts of another run")
+    try:
+        T = np.array([float(v) for v in meta["T_marker_grasp"].split()], dtype=np.float64).reshape(4, 4)
+    except (KeyError, ValueError):
+        raise InputError("expected 16 numbers", path=path, field="T_marker_grasp") from None
+    return meta, logged, T
 
 
-def _round_jobs(points, trials: int, outcomes: dict, round_index: int):
-    """The (point, trial) pairs of one round: every trial in round 0, then the missing valid ones again."""
-    jobs = []
-    for p in points:
-        got = outcomes.get(p.index, [])
-        valid = sum(v for _, v in got)
-        if round_index == 0:
-            jobs.extend((p, t) for t in range(trials))
-        elif valid < trials:
-            jobs.extend((p, len(got) + t) for t in range(trials - valid))
-    return jobs
+def _point_index(p: OffAxisPoint) -> int:
+    return p.index
 
 
-def _run_rounds(points, trials, logged, log_path, fh, make_job, make_executor_fn, bar):
-    """Replay the logged attempts and run the rest, logging them in plan order.
+def _describe_point(p: OffAxisPoint) -> str:
+    return f"point {p.index}"
 
-    Returns (outcomes: point index -> [(y, valid)], attempts run, seconds).
-    """
-    from .runner import run_jobs
 
-    outcomes, n_done, run, seconds, executor = {}, 0, 0, 0.0, None
-    for round_index in range(MAX_ROUNDS):
-        todo = _round_jobs(points, trials, outcomes, round_index)
-        if not todo:
-            break
-        replayed = 0
-        while n_done < len(logged) and replayed < len(todo):
-            (p, trial), rec = todo[replayed], logged[n_done]
-            if rec["job"] != n_done or rec["point"] != p.index or rec["trial"] != trial:
-                raise InputError(f"attempt {n_done} does not match the plan (expected point {p.index} trial "
-                                 f"{trial}); the log was written by another run", path=log_path)
-            outcomes.setdefault(p.index, []).append((rec["y"], rec["valid"]))
-            n_done, replayed = n_done + 1, replayed + 1
-            if bar is not None and round_index == 0:
-                bar.update(1)
-        todo = todo[replayed:]
-        if not todo:
-            continue
-        position = {item_seed(p.seed, trial): k for k, (p, trial) in enumerate(todo)}
-        if len(position) != len(todo):
-            raise InputError("two attempts of this run share a seed; choose another seed", field="seed")
-        if executor is None:
-            executor = make_executor_fn()
-        pending, next_pos, t0 = {}, 0, time.perf_counter()
-        for a in run_jobs(executor, [make_job(p, trial) for p, trial in todo]):
-            pending[position[a.seed]] = a
-            while next_pos in pending:
-                (p, trial), a = todo[next_pos], pending.pop(next_pos)
-                cells = [n_done, p.index, trial, *np.asarray(a.theta, dtype=np.float64), int(a.y), a.status,
-                         a.reason.replace(",", ";"), a.seed]
-                append_durably(fh, ",".join(_fmt(c) for c in cells) + "\n")
-                outcomes.setdefault(p.index, []).append((int(a.y), a.valid))
-                n_done, next_pos, run = n_done + 1, next_pos + 1, run + 1
-                if bar is not None and round_index == 0:
-                    bar.update(1)
-        seconds += time.perf_counter() - t0
-    return outcomes, run, seconds
+def _log_line(job: int, p: OffAxisPoint, trial: int, a) -> str:
+    cells = [job, p.index, trial, *np.asarray(a.theta, dtype=np.float64), int(a.y), a.status,
+             a.reason.replace(",", ";"), a.seed]
+    return ",".join(log_cell(c) for c in cells) + "\n"
 
 
 # ---------------------------------------------------------------------------------------------- the run
@@ -345,7 +280,7 @@ def run_offaxis(task, model, out, *, points: int = DEFAULT_POINTS, trials: int =
     -------
     OffAxisResult
     """
-    from .runner import Job, _cached_setup, _options_tuple, teach
+    from ..sampling.runner import Job, SetupCache, options_key, teach
 
     task = task if isinstance(task, Task) else load_task(task)
     if int(trials) < 1:
@@ -364,11 +299,12 @@ def run_offaxis(task, model, out, *, points: int = DEFAULT_POINTS, trials: int =
     if not plan:
         raise InputError("no off-axis points: give --offaxis-points > 0 or executed estimates inside the limits",
                          field="offaxis_points")
-    options = _options_tuple(setup_options)
-    local = _cached_setup(task, setup, options)
+    options = options_key(setup_options)
+    setups = SetupCache()
+    local = setups.get(task, setup, options)
     meta = {"format": LOG_FORMAT, "task": task.name, "task_sha256": task.sha256,
             "sampling_sha256": task.sampling_sha256, "setup_kind": setup,
-            "setup_options": json.dumps([list(o) for o in options], default=_describe), "setup": local.name,
+            "setup_options": json.dumps([list(o) for o in options], default=describe_option), "setup": local.name,
             "setup_version": str(local.version), "seed": str(int(seed)), "trials": str(int(trials)),
             "points": str(len(plan)), "centred_points": str(info["centred"]),
             "executed_files": ";".join((info["executed"] or {}).get("files", [])) or "-",
@@ -380,27 +316,20 @@ def run_offaxis(task, model, out, *, points: int = DEFAULT_POINTS, trials: int =
         meta, logged, T = _open_log(log_path, meta, lambda: teach(local, seed))
         T_flat = tuple(float(v) for v in T.ravel())
 
-        def make_job(p, trial):
+        def job(p, trial):
             return Job(task, setup, options, T_flat, p.seed, trial, p.theta)
 
-        made = {}  # an executor made here (only when an attempt must run) is closed here
-
-        def get_executor():
-            if executor is not None:
-                return executor
-            return made.setdefault("executor", make_executor(workers))
-
-        bar = progress_bar(total=len(plan) * int(trials), desc=f"off-axis {task.name}", unit="attempt") \
+        attempts = AttemptPlan(plan, int(trials), MAX_ROUNDS, key=_point_index, describe=_describe_point)
+        bar = progress_bar(total=attempts.first_round, desc=f"off-axis {task.name}", unit="attempt") \
             if progress else None
         try:
             with open(log_path, "a", encoding="utf-8") as fh:
-                outcomes, run, seconds = _run_rounds(plan, int(trials), logged, log_path, fh, make_job,
-                                                     get_executor, bar)
+                done = attempts.run(logged, job=job, line=_log_line, fh=fh, log_path=log_path, logged_key="point",
+                                    executor=executor, workers=workers, setups=setups, bar=bar)
         finally:
             if bar is not None:
                 bar.close()
-            if "executor" in made:
-                made["executor"].close()
+    outcomes, run, seconds = done.outcomes, done.run, done.seconds
     rows = _point_rows(plan, outcomes, model)
     measures = measures_of_rows(rows)
     paths = {"log": log_path}
@@ -421,12 +350,6 @@ def run_offaxis(task, model, out, *, points: int = DEFAULT_POINTS, trials: int =
                          f"{header['model']}", p=[r["p_model"] for r in rows if r["trials"] > 0])
     return OffAxisResult(rows=rows, measures=measures, info=info, paths=paths, attempts_run=run, seconds=seconds,
                          T_marker_grasp=T)
-
-
-def _describe(obj) -> str:
-    """A setup option in the log's header: a function by its import name, the same in every run."""
-    name = getattr(obj, "__qualname__", None)
-    return f"{obj.__module__}:{name}" if name and hasattr(obj, "__module__") else repr(obj)
 
 
 def _describe_model(model) -> str:
@@ -451,7 +374,7 @@ def _jsonable(x):
 
 def _point_rows(plan, outcomes, model) -> list[dict]:
     """One row per point: valid trials, successes, rate and its 95 % interval, the model's p."""
-    from .validate import clopper_pearson
+    from ..stats import clopper_pearson
 
     theta = np.array([p.theta for p in plan], dtype=np.float64).reshape(-1, 6)
     p_model = np.asarray(model.predict_proba(theta), dtype=np.float64).reshape(-1)

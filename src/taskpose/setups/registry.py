@@ -1,0 +1,112 @@
+"""The registry of robot cells: setups found by name, by ``module:factory`` or through plugins.
+
+A setup factory is any callable ``factory(task, **options) -> Setup`` (``task`` a
+``taskpose.tasks.Task``; a class whose ``__init__`` takes the task is one). The
+registry works as the estimators' does (``taskpose.estimators.base``):
+
+- built-in names, imported on first use: ``sim`` (the MuJoCo cells of the four
+  tasks, ``taskpose.sim.make_setup``) and ``scripted`` (``ScriptedSetup``, a cell
+  without physics);
+- names registered in this process (``register_setup``: tests, notebooks);
+- the entry-point group ``taskpose.setups`` of installed plugins (a real cell's
+  package declares ``[project.entry-points."taskpose.setups"] ur5-lab =
+  "mypkg.cell:make_cell"``);
+- a ``package.module:factory`` spec, imported as given.
+
+The built-ins are named here, not declared as entry points, so that they work
+without reinstalling the package.
+"""
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from importlib import metadata
+
+from ..errors import InputError
+from ..tasks import Task, load_task
+
+__all__ = ["ENTRY_POINT_GROUP", "make_setup", "setup_factory", "available_setups", "register_setup"]
+
+ENTRY_POINT_GROUP = "taskpose.setups"
+
+# The built-in cells, imported on first use (MuJoCo and OpenCV load slowly).
+_BUILTIN = {
+    "sim": "taskpose.sim:make_setup",
+    "scripted": "taskpose.sampling.scripted:ScriptedSetup",
+}
+_REGISTERED: dict[str, Callable] = {}
+
+
+def register_setup(name: str, factory: Callable) -> None:
+    """Make ``factory(task, **options) -> Setup`` available as ``name`` in this process."""
+    if not isinstance(name, str) or not name or ":" in name:
+        raise InputError(f"a setup name is a non-empty word without ':', got {name!r}", field="setup")
+    if not callable(factory):
+        raise InputError(f"the factory of setup {name!r} is not callable: {factory!r}", field="setup")
+    _REGISTERED[name] = factory
+
+
+def _entry_points() -> dict:
+    try:
+        eps = metadata.entry_points(group=ENTRY_POINT_GROUP)
+    except TypeError:  # pragma: no cover - Python < 3.10
+        eps = metadata.entry_points().get(ENTRY_POINT_GROUP, [])
+    return {ep.name: ep for ep in eps}
+
+
+def available_setups() -> list[str]:
+    """Names accepted by ``make_setup``: built-ins, registered factories and plugins."""
+    return sorted(set(_BUILTIN) | set(_REGISTERED) | set(_entry_points()))
+
+
+def _load_spec(spec: str, what: str) -> Callable:
+    module_name, _, attr = spec.partition(":")
+    if not module_name or not attr:
+        raise InputError(f"expected 'module:factory', got {spec!r}", field="setup")
+    try:
+        obj = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise InputError(f"cannot load setup factory {what!r}: {exc}", field="setup") from None
+    for part in attr.split("."):
+        try:
+            obj = getattr(obj, part)
+        except AttributeError:
+            raise InputError(f"cannot load setup factory {what!r}: module {module_name!r} has no attribute "
+                             f"{attr!r}", field="setup") from None
+    return obj
+
+
+def setup_factory(kind: str) -> Callable:
+    """The factory behind a setup name or a ``module:factory`` spec; ``InputError`` when there is none."""
+    kind = str(kind)
+    if kind in _REGISTERED:
+        return _REGISTERED[kind]
+    if kind in _BUILTIN:
+        return _load_spec(_BUILTIN[kind], kind)
+    eps = _entry_points()
+    if kind in eps:
+        try:
+            return eps[kind].load()
+        except (ImportError, AttributeError) as exc:
+            raise InputError(f"cannot load setup plugin {kind!r} ({eps[kind].value}): {exc}", field="setup") from None
+    if ":" in kind:
+        return _load_spec(kind, kind)
+    raise InputError(f"unknown setup {kind!r}; expected one of {available_setups()} or module:factory",
+                     field="setup")
+
+
+def make_setup(task, kind: str = "sim", **options):
+    """A cell for ``task`` (a ``Task``, a built-in task name or a task file): ``setup_factory(kind)(task, **options)``.
+
+    Parameters
+    ----------
+    task : Task, name or path
+    kind : a registered name (``available_setups()``: ``sim``, ``scripted``, plugins) or ``module:factory``
+    **options : keyword arguments of the factory (``CellOptions`` for ``sim``)
+
+    Returns
+    -------
+    Setup
+    """
+    task = task if isinstance(task, Task) else load_task(task)
+    return setup_factory(kind)(task, **options)
