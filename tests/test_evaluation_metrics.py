@@ -6,7 +6,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from taskpose.evaluation import metrics
-from taskpose.se3 import phi
+from taskpose.se3 import grasp_residual, phi
 
 
 class AsymmetricP:
@@ -39,7 +39,7 @@ def test_ground_truth_estimate_scores_p_at_zero(rng):
     T_gt = random_pose(rng)
     G = random_pose(rng, 0.05)
     assert metrics.success_probability(T_gt, T_gt, p, G) == pytest.approx(p(np.zeros(6))[0], abs=1e-12)
-    assert np.allclose(metrics.grasp_theta(T_gt, T_gt, G), 0.0, atol=1e-12)
+    assert np.allclose(grasp_residual(T_gt, T_gt, G), 0.0, atol=1e-12)
 
 
 def test_displaced_estimate_scores_p_of_theta(rng):
@@ -49,7 +49,7 @@ def test_displaced_estimate_scores_p_of_theta(rng):
         G = random_pose(rng, 0.05)  # T_model_grasp ≠ I
         theta = rng.uniform(-1, 1, 6) * np.r_[0.005, 0.005, 0.005, 0.1, 0.1, 0.1]
         T_est = T_gt @ G @ phi(theta) @ np.linalg.inv(G)
-        assert np.allclose(metrics.grasp_theta(T_est, T_gt, G), theta, atol=1e-10)
+        assert np.allclose(grasp_residual(T_gt, T_est, G), theta, atol=1e-10)
         assert metrics.success_probability(T_est, T_gt, p, G) == pytest.approx(p(theta)[0], rel=1e-9)
 
 
@@ -60,7 +60,7 @@ def test_wrong_grasp_frame_changes_p(rng):
     G = phi([0.05, 0.0, 0.02, 0.3, 0.0, 0.0])
     theta = np.r_[0.002, 0, 0, 0, 0.05, 0]
     T_est = T_gt @ G @ phi(theta) @ np.linalg.inv(G)
-    assert not np.allclose(metrics.grasp_theta(T_est, T_gt), theta, atol=1e-4)
+    assert not np.allclose(grasp_residual(T_gt, T_est), theta, atol=1e-4)
 
 
 def test_missing_estimate_scores_zero():
@@ -94,7 +94,7 @@ def test_resolve_symmetry_takes_the_equivalent_grasp_nearest_the_canonical_one(r
             np.testing.assert_allclose(resolved, theta, atol=1e-10)
         # the identity's residual is the raw one
         raw, index, _ = metrics.resolve_symmetry(T_est, T_gt, G, None, limits)
-        assert index == 0 and np.allclose(raw, metrics.grasp_theta(T_est, T_gt, G))
+        assert index == 0 and np.allclose(raw, grasp_residual(T_gt, T_est, G))
     # extent: 1 on the boundary, per side
     assert metrics.limit_extent([0.01, 0, 0, 0, 0, 0], limits) == pytest.approx(1.0)
     assert metrics.limit_extent([0, 0, -0.005, 0, 0, -0.3], limits) == pytest.approx(1.5)

@@ -5,7 +5,9 @@ toolkit's ``pose_error.py`` (estimate, then ground truth, then model points).
 Poses are ``(4, 4)`` rigid transforms ``T_sensor_model`` (DESIGN.md); the
 distance metrics return the unit of their inputs (metres inside taskpose),
 ``re`` returns degrees and ``mspd`` pixels, as in the BOP toolkit, so the
-numbers agree with it.
+numbers agree with it. θ̂ itself, the grasp residual, is ``taskpose.se3.grasp_residual``
+(ground truth first, as the paper writes it); ``resolve_symmetry`` takes it through the
+task's and the part's symmetries.
 """
 from __future__ import annotations
 
@@ -14,9 +16,9 @@ from typing import NamedTuple
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..se3 import grasp_residual, invert, phi_inv, rotation_error
+from ..se3 import invert, phi_inv, rotation_error
 
-__all__ = ["grasp_theta", "Resolved", "resolve_symmetry", "limit_extent", "success_probability", "adc", "add", "adi", "re", "te", "mssd", "mspd",
+__all__ = ["Resolved", "resolve_symmetry", "limit_extent", "success_probability", "adc", "add", "adi", "re", "te", "mssd", "mspd",
            "transform_points", "project_points", "symmetry_transforms"]
 
 
@@ -57,27 +59,6 @@ def symmetry_transforms(symmetries=None):
         return eye
     sym = np.asarray(symmetries, dtype=np.float64).reshape(-1, 4, 4)
     return np.concatenate([eye, sym]) if len(sym) else eye
-
-
-def grasp_theta(T_est, T_gt, T_model_grasp=None):
-    """θ̂ of a pose estimate: the displacement of the grasp the robot would execute (paper Sec. 4).
-
-    θ̂ = Φ⁻¹( (T_gt · T_model_grasp)⁻¹ · (T_est · T_model_grasp) ), the paper's
-    Φ⁻¹(T^grasp_sensor · Υ̂) when the model and grasp frames coincide; an
-    estimate displaced by θ in the grasp frame, ``T_est = T_gt · G · Φ(θ) · G⁻¹``,
-    gives back θ. The BOP argument order (estimate first) of ``se3.grasp_residual``.
-
-    Parameters
-    ----------
-    T_est, T_gt : (4, 4) float, estimated and ground-truth ``T_sensor_model``, metres
-    T_model_grasp : (4, 4) float, the task's canonical grasp in the model frame; default identity
-
-    Returns
-    -------
-    theta : (6,) float, metres and radians (rotation vector, |r| <= π)
-    """
-    G = None if T_model_grasp is None else _pose(T_model_grasp, "T_model_grasp")
-    return grasp_residual(_pose(T_gt, "T_gt"), _pose(T_est, "T_est"), G)
 
 
 def limit_extent(theta, limits) -> np.ndarray:
@@ -143,6 +124,7 @@ def resolve_symmetry(T_est, T_gt, T_model_grasp=None, symmetries=None, limits=No
     G = np.eye(4) if T_model_grasp is None else _pose(T_model_grasp, "T_model_grasp")
     lhs = invert(symmetry_transforms(symmetries)) @ invert(_pose(T_gt, "T_gt") @ G)      # (S, 4, 4)
     rhs = _pose(T_est, "T_est") @ symmetry_transforms(object_symmetries) @ G              # (M, 4, 4)
+    # se3.grasp_residual batched over both symmetry sets (the identities' entry is that residual)
     thetas = phi_inv(lhs[:, None] @ rhs[None]).reshape(-1, 6)                             # task-major
     angle = np.linalg.norm(thetas[:, 3:], axis=1)
     shift = np.linalg.norm(thetas[:, :3], axis=1)
