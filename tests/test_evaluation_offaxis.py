@@ -19,7 +19,7 @@ from taskpose.evaluation.offaxis import (BIN_MIN_POINTS, LOG_COLUMNS, centred_po
                                        measures_of_rows, offaxis_measures, read_offaxis, run_offaxis,
                                        write_offaxis_csv)
 from taskpose.sampling.runner import design_theta
-from taskpose.sampling.scripted import gaussian_success
+from taskpose.success.synthetic import gaussian_success
 from taskpose.tasks import AXES, load_task
 
 TASK1 = load_task("task1")

@@ -6,7 +6,7 @@ import pytest
 
 from taskpose.cli import main
 from taskpose.sampling.log import read_log
-from taskpose.sampling.scripted import gaussian_success
+from taskpose.success.synthetic import gaussian_success
 from taskpose.sampling.validate import axis_grid, validate, write_validation
 from taskpose.stats import clopper_pearson
 from taskpose.tasks import load_task

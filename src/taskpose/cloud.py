@@ -1,11 +1,11 @@
-"""The point cloud type shared by the dataset, the features and the estimators."""
+"""The point cloud type shared by the dataset, the features and the estimators, and a cloud's diameter."""
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PointCloud"]
+__all__ = ["PointCloud", "diameter"]
 
 
 @dataclass(frozen=True)
@@ -54,3 +54,34 @@ class PointCloud:
         pts = self.points @ T[:3, :3].T + T[:3, 3]
         nrm = None if self.normals is None else self.normals @ T[:3, :3].T
         return PointCloud(pts, nrm, self.colors, frame)
+
+
+def diameter(points, max_points: int | None = None) -> float:
+    """The largest distance between two points (BOP's model diameter), in the unit of ``points``.
+
+    Exact: the farthest pair lies on the convex hull, so only the hull's vertices are compared
+    (every point when the cloud is flat or degenerate).
+
+    Parameters
+    ----------
+    points : (N, 3) float
+    max_points : int or None, keep this many points (evenly strided) first, for a bounded cost
+        on large clouds; None compares them all
+
+    Returns
+    -------
+    float, 0.0 with fewer than 2 points
+    """
+    from scipy.spatial import ConvexHull, QhullError
+    from scipy.spatial.distance import pdist
+
+    pts = np.asarray(points, dtype=np.float64)
+    if len(pts) < 2:
+        return 0.0
+    if max_points is not None and len(pts) > max_points:
+        pts = pts[np.linspace(0, len(pts) - 1, max_points).astype(int)]
+    try:
+        pts = pts[ConvexHull(pts).vertices]
+    except (QhullError, ValueError):
+        pass
+    return float(pdist(pts).max())

@@ -21,7 +21,7 @@ from .files import atomic_write
 from .inputs import check_name, json_int, json_number, json_numbers, read_json
 
 __all__ = ["AXES", "STAGES", "CRITERIA", "Task", "load_task", "save_task", "builtin_task_names",
-           "check_limits"]
+           "check_limits", "limit_units"]
 
 SCHEMA_VERSION = 1
 AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
@@ -29,10 +29,32 @@ STAGES = ("grasp", "carry", "install")
 CRITERIA = ("install_pose", "in_container")
 
 
-def check_limits(limits, source="limits") -> np.ndarray:
-    """Validate sampling limits: a (6, 2) array, finite, low < 0 < high per axis.
+#: Rotation limits may exceed π by this much: a rotation vector from Φ⁻¹ (|r| <= π) can, by rounding.
+PI_TOLERANCE = 1e-12
 
-    The canonical grasp (θ = 0) must lie inside: the paper samples around it.
+
+def check_limits(limits, source="limits", *, around_grasp: bool = True) -> np.ndarray:
+    """Validate limits on θ: a (6, 2) array of [low, high] per axis, m and rad; the one rule of taskpose.
+
+    Every axis: finite, ``low <= high``, rotations within π (+ ``PI_TOLERANCE``; beyond, they are
+    degrees). Sampling limits (``around_grasp=True``: a task's, ``--limits``) also have ``low < high``
+    and contain 0, the canonical grasp: the paper samples around it. A task model's box
+    (``around_grasp=False``: where p may be non-zero) need not: fitted without limits, it is the
+    samples' bounding box, which may miss 0 or be flat on an axis that did not vary.
+
+    Parameters
+    ----------
+    limits : array-like (6, 2), m and rad
+    source : str or path, named in the errors
+    around_grasp : bool, check the sampling limits' two conditions too
+
+    Returns
+    -------
+    (6, 2) float64 array
+
+    Raises
+    ------
+    InputError : naming ``source`` and the axis (``limits.<axis>``)
     """
     lim = np.asarray(limits, dtype=np.float64)
     if lim.shape != (6, 2):
@@ -42,15 +64,33 @@ def check_limits(limits, source="limits") -> np.ndarray:
         lo, hi = lim[k]
         if not (np.isfinite(lo) and np.isfinite(hi)):
             raise InputError(f"non-finite limit {lim[k].tolist()}", path=source, field=f"limits.{axis}")
-        if not lo < hi:
+        if not (lo < hi if around_grasp else lo <= hi):
             raise InputError(f"low {lo} must be below high {hi}", path=source, field=f"limits.{axis}")
-        if not (lo <= 0.0 <= hi):
+        if around_grasp and not (lo <= 0.0 <= hi):
             raise InputError(f"[{lo}, {hi}] must contain 0, the canonical grasp", path=source,
                              field=f"limits.{axis}")
-        if k >= 3 and max(abs(lo), abs(hi)) > np.pi:
+        if k >= 3 and max(abs(lo), abs(hi)) > np.pi + PI_TOLERANCE:
             raise InputError(f"rotation limit beyond pi rad ({lim[k].tolist()}); are these degrees?",
                              path=source, field=f"limits.{axis}")
     return lim
+
+
+def limit_units(theta, limits) -> np.ndarray:
+    """θ in units of the limits on its side of 0, signed: u_k = θ_k / high_k (θ_k >= 0), θ_k / |low_k| below.
+
+    Parameters
+    ----------
+    theta : (..., 6) float, m and rad
+    limits : (6, 2) float; an axis whose limit on a side is 0 is left in m or rad on that side
+
+    Returns
+    -------
+    u : (..., 6) float, 1 (or -1) at a single-axis limit
+    """
+    limits = np.asarray(limits, dtype=np.float64)
+    hi = np.where(limits[:, 1] > 0, limits[:, 1], 1.0)
+    lo = np.where(limits[:, 0] < 0, -limits[:, 0], 1.0)
+    return np.where(theta >= 0, theta / hi, theta / lo)
 
 
 #: Task fields that do not change what an attempt does (see ``Task.sampling_sha256``).

@@ -158,11 +158,12 @@ def run(args) -> int:
 def _fit_boundary(args, samples, limits, provenance) -> int:
     """``--estimator boundary``: fit, save with the same provenance as nw, print what the fit found."""
     from ..success import BoundaryModel
-    from ..success.model import _check_limits_any, _inside_only
+    from ..success.model import _inside_only
+    from ..tasks import check_limits
 
     theta, y = samples.theta, samples.y
     if limits is not None:  # refused as nw refuses them: samples of another task, most likely
-        theta, y, _ = _inside_only(theta, y, _check_limits_any(limits), False, str(args.samples))
+        theta, y, _ = _inside_only(theta, y, check_limits(limits), False, str(args.samples))
     kw = {} if args.max_iter is None else {"max_iter": args.max_iter}
     model = BoundaryModel(limits=limits, random_state=0 if args.seed is None else args.seed, **kw)
     with warnings.catch_warnings(record=True) as caught:

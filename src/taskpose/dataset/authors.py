@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cloud import PointCloud
+from ..cloud import PointCloud, diameter
 from ..errors import InputError
 from ..inputs import read_text
 from .bop import SETTINGS, GtInstance, Target, check_image_size, read_depth_png, read_image
@@ -268,15 +268,11 @@ class AuthorsDataset:
         return None
 
     def model_info(self, obj_id: int) -> dict:
-        from scipy.spatial import ConvexHull
-        from scipy.spatial.distance import pdist
-
         p = self.model_cloud(obj_id).points
         path = self._dir(obj_id) / "model" / "model.pcd"
         if len(p) < 4:
             raise InputError("model cloud has fewer than 4 points", path=path)
-        hull = p[ConvexHull(p).vertices]
-        diam = float(pdist(hull).max())
+        diam = diameter(p)
         if diam > 10.0:
             raise InputError(f"model diameter {diam:.4g} is too large for metres (millimetres?)", path=path)
         return {"diameter": diam, "min": p.min(0), "size": p.max(0) - p.min(0),
@@ -320,7 +316,8 @@ class AuthorsDataset:
         """
         import tempfile
 
-        from ..success.model import _check_limits_any, _inside_only
+        from ..success.model import _inside_only
+        from ..tasks import check_limits
         from ..success.task_models import ESTIMATORS, estimator_for_choice, model_file_name
 
         estimator = estimator_for_choice(which)
@@ -340,7 +337,7 @@ class AuthorsDataset:
         if estimator == "nw":
             model = ESTIMATORS[estimator](limits=task.limits).fit(theta, y, drop_outside=True, provenance=provenance)
         else:
-            theta, y, _ = _inside_only(theta, y, _check_limits_any(task.limits), True, sigmas / "training_samples.txt")
+            theta, y, _ = _inside_only(theta, y, check_limits(task.limits), True, sigmas / "training_samples.txt")
             model = ESTIMATORS[estimator](limits=task.limits).fit(theta, y, provenance=provenance)
         try:
             model.save(path)

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cloud import PointCloud
+from ..cloud import PointCloud, diameter
 from ..errors import InputError
 from ..files import atomic_write
 from ..inputs import (MAX_IMAGE_PIXELS, check_name, confined, image_size, json_int, json_number, json_numbers)
@@ -717,17 +717,9 @@ def load_dataset(root, split: str | None = None):
 
 def models_info_entry(vertices_m, symmetries_discrete=()) -> dict:
     """models_info.json of one model: diameter (largest vertex distance), min and size, in mm."""
-    from scipy.spatial import ConvexHull
-    from scipy.spatial.distance import pdist
-
     v = np.asarray(vertices_m, dtype=np.float64) * 1e3
-    try:
-        hull = v[ConvexHull(v).vertices]
-    except Exception:  # degenerate (flat) models: every vertex
-        hull = v
-    diam = float(pdist(hull).max()) if len(hull) > 1 else 0.0
     lo, hi = v.min(0), v.max(0)
-    doc = {"diameter": diam}
+    doc = {"diameter": diameter(v)}
     doc.update({f"min_{a}": float(lo[k]) for k, a in enumerate("xyz")})
     doc.update({f"size_{a}": float(hi[k] - lo[k]) for k, a in enumerate("xyz")})
     syms = []

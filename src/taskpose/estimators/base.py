@@ -18,7 +18,7 @@ from importlib import metadata
 
 import numpy as np
 
-from ..cloud import PointCloud
+from ..cloud import PointCloud, diameter
 from ..errors import InputError
 from ..inputs import check_name
 
@@ -75,25 +75,14 @@ class PoseEstimate:
 
 
 def model_diameter(points: np.ndarray, max_points: int = 2000) -> float:
-    """Largest distance between two model points (metres), exact on a subsample.
+    """Largest distance between two model points (metres), exact on a subsample: ``cloud.diameter``.
 
     Parameters
     ----------
     points : (N, 3) float, metres
-    max_points : points kept (evenly strided) before the O(n^2) search
+    max_points : points kept (evenly strided) before the search
     """
-    pts = np.asarray(points, dtype=np.float64)
-    if len(pts) < 2:
-        return 0.0
-    if len(pts) > max_points:
-        pts = pts[np.linspace(0, len(pts) - 1, max_points).astype(int)]
-    from scipy.spatial import ConvexHull, QhullError
-    try:
-        pts = pts[ConvexHull(pts).vertices]  # the farthest pair lies on the hull
-    except (QhullError, ValueError):
-        pass
-    d2 = ((pts[:, None, :] - pts[None, :, :]) ** 2).sum(-1)
-    return float(np.sqrt(d2.max()))
+    return diameter(points, max_points)
 
 
 class Estimator:

@@ -215,11 +215,11 @@ def log_p_gradient(model, theta):
     """
     from scipy.special import expit
 
-    from ..success.boundary import _unit
+    from ..tasks import limit_units
 
     if model.star_q_.size:
         raise ValueError("log_p_gradient covers the faces of a BoundaryModel; this one has stars")
-    u = _unit(np.asarray(theta, dtype=np.float64).reshape(-1, 6), model.limits_)
+    u = limit_units(np.asarray(theta, dtype=np.float64).reshape(-1, 6), model.limits_)
     sig = expit(-(model.alpha_[None, :] - u @ model.beta_.T))            # σ(−Z), (M, F)
     grad = np.concatenate([sig, (-sig[:, :, None] * u[:, None, :]).reshape(len(u), -1),
                            np.full((len(u), 1), 1.0 - model.p0_)], axis=1)

@@ -21,35 +21,13 @@ import numpy as np
 from .. import se3
 from ..setups.marker import MarkerSpec, camera_matrix, detect_marker_pose, render_marker_view
 from ..setups.protocol import Check, SetupFault, StageOutcome
+from ..success.synthetic import gaussian_success
 from ..tasks import Task
 
-__all__ = ["ScriptedSetup", "gaussian_success", "OUTCOMES"]
+__all__ = ["ScriptedSetup", "OUTCOMES"]
 
 OUTCOMES = ("success", "marker_not_seen", "fault", "force:grasp", "force:carry", "force:install", "collision",
             "marker_on_table", "dropped", "pose_off", "marker_lost", "not_in_container")
-
-
-def gaussian_success(task: Task, width: float = 0.4, peak: float = 1.0) -> Callable[[np.ndarray], np.ndarray]:
-    """An analytic p(θ): a Gaussian bump at θ = 0, each side of each axis scaled to its limit.
-
-    p(θ) = peak · exp(−½ Σ_k (u_k / width)²), u_k = θ_k / hi_k for θ_k > 0, θ_k / |lo_k|
-    otherwise; so at a single-axis limit p = peak · exp(−1 / (2 width²)) (0.044 for width 0.4),
-    and p = 0 outside the limits (as the success model).
-
-    Returns
-    -------
-    p : callable, (..., 6) -> (...,) float in [0, 1]
-    """
-    lim = np.asarray(task.limits, dtype=np.float64)
-
-    def p(theta):
-        th = np.asarray(theta, dtype=np.float64)
-        scale = np.where(th > 0, lim[:, 1], -lim[:, 0])
-        u = th / scale
-        inside = ((th >= lim[:, 0]) & (th <= lim[:, 1])).all(axis=-1)
-        return np.where(inside, peak * np.exp(-0.5 * np.sum((u / width) ** 2, axis=-1)), 0.0)
-
-    return p
 
 
 class ScriptedSetup:
@@ -59,7 +37,7 @@ class ScriptedSetup:
     ----------
     task : Task
     success : callable (6,) -> float, optional
-        p(θ) of the true displacement; default ``gaussian_success(task)``.
+        p(θ) of the true displacement; default ``gaussian_success(task)`` (``taskpose.success.synthetic``).
     script : sequence of outcome words, or callable rng -> word, optional
         Replaces ``success``. A sequence gives word k to the k-th ``reset``
         after ``teach_canonical_grasp`` (so to attempt k of an in-process run;

@@ -54,7 +54,6 @@ use one), and costs on Tasks 3 and 4 at three starts.
 from __future__ import annotations
 
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -63,7 +62,8 @@ from scipy.special import expit, log_expit
 from .. import __version__
 from ..errors import InputError
 from ..inputs import parse_json
-from .model import (P_CLIP, _check_limits_any, _read_members, check_labels, check_theta, model_metadata,
+from ..tasks import check_limits, limit_units
+from .model import (P_CLIP, _read_members, check_labels, check_theta, model_box, model_metadata, restore_fitted,
                     save_model_file)
 
 __all__ = ["BoundaryModel", "FORMAT", "FORMAT_VERSION"]
@@ -79,13 +79,6 @@ SCALE_BOUNDS = (0.02, 20.0)        # a star's scales, in limit units
 SOFT_BOUNDS = (2e-3, 2.0)          # a star's softness, in units of d
 LOGIT_P0_BOUNDS = (-4.0, 14.0)
 INIT_EDGE, INIT_SOFT = 0.8, 0.1    # the first start: a box at 0.8 of the limits, softness 0.1
-
-
-def _unit(theta, limits):
-    """θ (M, 6) in units of the limits on its side of 0, signed: (M, 6) float."""
-    hi = np.where(limits[:, 1] > 0, limits[:, 1], 1.0)
-    lo = np.where(limits[:, 0] < 0, -limits[:, 0], 1.0)
-    return np.where(theta >= 0, theta / hi, theta / lo)
 
 
 class _Layout:
@@ -315,14 +308,7 @@ class BoundaryModel:
         npos = int(y.sum())
         if n < 2 or npos == 0 or npos == n:
             raise InputError(f"need samples of both outcomes, got {npos} successes of {n}", field="y")
-        if self.limits is None:
-            lim = np.stack([theta.min(axis=0), theta.max(axis=0)], axis=1)
-            warnings.warn("no sampling limits given: using the samples' bounding box; p is 0 outside it",
-                          UserWarning, stacklevel=2)
-            self.limits_from_data_ = True
-        else:
-            lim = _check_limits_any(self.limits)
-            self.limits_from_data_ = False
+        lim, self.limits_from_data_ = model_box(self.limits, theta)
         self.limits_ = lim
         t0 = time.perf_counter()
         th, yy, wt = theta, y.astype(np.float64), np.ones(n)
@@ -339,7 +325,7 @@ class BoundaryModel:
             th = np.vstack([theta, pts])
             yy = np.concatenate([yy, np.zeros(n_lim)])
             wt = np.concatenate([wt, np.full(n_lim, float(self.limit_trials))])
-        u = _unit(th, lim)
+        u = limit_units(th, lim)
         lay = _Layout(self.faces, self.stars)
         rng = np.random.default_rng(self.random_state)
         bounds = lay.bounds()
@@ -353,7 +339,7 @@ class BoundaryModel:
             if best is None or res.fun < best.fun:
                 best = res
         self._set_params(best.x)
-        lp = _log_p(best.x, lay, _unit(theta, lim))[0]
+        lp = _log_p(best.x, lay, limit_units(theta, lim))[0]
         p = np.exp(lp)
         ll = float(np.where(y == 1, lp, np.log1p(-np.minimum(p, 1 - P_CLIP))).sum())
         self.fit_info_ = dict(objective=float(best.fun), log_likelihood=ll, n_iter=int(best.nit),
@@ -407,7 +393,7 @@ class BoundaryModel:
         idx = np.flatnonzero(inside)
         for s in range(0, idx.size, chunk):
             rows = idx[s:s + chunk]
-            p[rows] = np.exp(_log_p(self.params_, self._lay, _unit(theta[rows], self.limits_))[0])
+            p[rows] = np.exp(_log_p(self.params_, self._lay, limit_units(theta[rows], self.limits_))[0])
         self.last_outside_ = int((~inside).sum())
         return np.clip(p, 0.0, 1.0)
 
@@ -462,18 +448,15 @@ class BoundaryModel:
                              field="structure")
         opts = dict(meta.get("options", {}))
         opts.update(faces=int(structure[0]), stars=int(structure[1]))
-        limits = _check_limits_any(arrays["limits"], source=path)
+        limits = check_limits(arrays["limits"], source=path, around_grasp=False)
         model = cls(limits=limits, **{k: v for k, v in opts.items() if k in
                                       ("faces", "stars", "penalty", "limit_trials", "n_starts", "max_iter",
                                        "random_state")})
-        model.limits_ = limits
-        model.limits_from_data_ = bool(meta.get("limits_from_data", False))
+        restore_fitted(model, limits, meta)
         try:
             model._set_params(arrays["params"])
         except InputError as exc:
             raise InputError(exc.reason, path=path, field="params") from None
-        model.metadata_ = meta
-        model.fit_info_ = meta.get("fit", {})
         return model
 
     def __repr__(self):

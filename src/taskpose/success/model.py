@@ -40,7 +40,7 @@ from .. import __version__
 from ..errors import InputError
 from ..files import atomic_write
 from ..inputs import parse_json
-from ..tasks import AXES
+from ..tasks import AXES, check_limits
 from . import kernel
 
 __all__ = ["SuccessModel", "FORMAT", "FORMAT_VERSION", "P_CLIP"]
@@ -103,20 +103,30 @@ def check_bandwidth(h, source=None) -> np.ndarray:
     return arr
 
 
-def _check_limits_any(limits, source="limits") -> np.ndarray:
-    lim = np.asarray(limits, dtype=np.float64)
-    if lim.shape != (6, 2):
-        raise InputError(f"expected a (6, 2) array of [low, high] per axis, got shape {lim.shape}",
-                         path=source, field="limits")
-    for k, axis in enumerate(AXES):
-        lo, hi = lim[k]
-        if not (np.isfinite(lo) and np.isfinite(hi)) or hi < lo:
-            raise InputError(f"need finite low <= high, got {lim[k].tolist()}", path=source,
-                             field=f"limits.{axis}")
-        if k >= 3 and max(abs(lo), abs(hi)) > np.pi + 1e-12:
-            raise InputError(f"rotation limit beyond pi rad ({lim[k].tolist()}); are these degrees?",
-                             path=source, field=f"limits.{axis}")
-    return lim
+def model_box(limits, theta) -> tuple[np.ndarray, bool]:
+    """The box a task model is fitted in (p is 0 outside it), and whether it was measured from the samples.
+
+    ``limits`` checked as a model's box (``tasks.check_limits(around_grasp=False)``); when None,
+    the bounding box of ``theta`` (N, 6), with a warning.
+
+    Returns
+    -------
+    limits : (6, 2) float, m and rad; from_data : bool
+    """
+    if limits is None:
+        warnings.warn("no sampling limits given: using the samples' bounding box; p is 0 outside it",
+                      UserWarning, stacklevel=3)
+        return np.stack([theta.min(axis=0), theta.max(axis=0)], axis=1), True
+    return check_limits(limits, around_grasp=False), False
+
+
+def restore_fitted(model, limits, meta: dict) -> None:
+    """What every task model's ``load`` restores from its file: ``limits_``, ``limits_from_data_``,
+    ``metadata_`` and ``fit_info_`` (the fit's record in the metadata)."""
+    model.limits_ = limits
+    model.limits_from_data_ = bool(meta.get("limits_from_data", False))
+    model.metadata_ = meta
+    model.fit_info_ = meta.get("fit", {})
 
 
 def _inside_only(theta, y, lim, drop: bool, source):
@@ -253,7 +263,8 @@ class SuccessModel:
         y = check_labels(y, theta.shape[0], source=source)
         dropped = 0
         if self.limits is not None:
-            theta, y, dropped = _inside_only(theta, y, _check_limits_any(self.limits), drop_outside, source)
+            box = check_limits(self.limits, around_grasp=False)
+            theta, y, dropped = _inside_only(theta, y, box, drop_outside, source)
         n = theta.shape[0]
         if n < 2:
             raise InputError(f"need at least 2 samples, got {n}", path=source)
@@ -271,14 +282,7 @@ class SuccessModel:
             raise InputError(f"radius must be positive, got {self.radius}", field="radius")
         else:
             self.radius_ = float(self.radius)
-        if self.limits is None:
-            lim = np.stack([theta.min(axis=0), theta.max(axis=0)], axis=1)
-            warnings.warn("no sampling limits given: using the samples' bounding box; p is 0 outside it",
-                          UserWarning, stacklevel=2)
-            self.limits_from_data_ = True
-        else:
-            lim = _check_limits_any(self.limits)
-            self.limits_from_data_ = False
+        lim, self.limits_from_data_ = model_box(self.limits, theta)
         self.limits_ = lim
         self.theta_, self.y_ = theta, y
         self._prepare()
@@ -714,14 +718,12 @@ class SuccessModel:
             raise InputError(f"metadata says {meta.get('n_samples')} samples, the file holds {theta.shape[0]}",
                              path=path, field="n_samples")
         h = check_bandwidth(arrays["bandwidth"], source=path)
-        limits = _check_limits_any(arrays["limits"], source=path)
+        limits = check_limits(arrays["limits"], source=path, around_grasp=False)
         model = cls(bandwidth=h, limits=limits, neighbors=meta.get("neighbors", "auto"),
                     radius=float(meta.get("radius", 6.0)))
         model.radius_ = model.radius
-        model.theta_, model.y_, model.bandwidth_, model.limits_ = theta, y, h, limits
-        model.limits_from_data_ = bool(meta.get("limits_from_data", False))
-        model.metadata_ = meta
-        model.fit_info_ = meta.get("fit", {})
+        model.theta_, model.y_, model.bandwidth_ = theta, y, h
+        restore_fitted(model, limits, meta)
         model.cutoff_effect_ = meta.get("cutoff_effect")
         model._loo_rows = None
         model._rng = np.random.default_rng(0)

@@ -17,9 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..samples import Samples
-from ..tasks import AXES, Task, load_task
+from ..tasks import AXES, Task, limit_units, load_task
 
-__all__ = ["SyntheticSuccess", "region_success", "RegionSuccess", "sample_synthetic", "plot_slices", "demo"]
+__all__ = ["SyntheticSuccess", "region_success", "RegionSuccess", "GaussianSuccess", "gaussian_success",
+           "sample_synthetic", "plot_slices", "demo"]
 
 
 @dataclass(frozen=True)
@@ -112,12 +113,45 @@ class RegionSuccess:
         th = np.asarray(theta, dtype=np.float64)
         flat = th.reshape(-1, 6)
         lim = np.asarray(self.limits, dtype=np.float64)
-        hi = np.where(lim[:, 1] > 0, lim[:, 1], 1.0)
-        lo = np.where(lim[:, 0] < 0, -lim[:, 0], 1.0)
-        u = np.where(flat >= 0, flat / hi, flat / lo)
+        u = limit_units(flat, lim)
         inside = np.all((flat >= lim[:, 0]) & (flat <= lim[:, 1]), axis=1)
         p = np.where(inside, region_success(self.kind, self.widths, self.softness)(u), 0.0)
         return p.reshape(th.shape[:-1])
+
+
+@dataclass(frozen=True)
+class GaussianSuccess:
+    """A Gaussian bump at θ = 0 over a task's limits (the scripted cell's default p(θ)).
+
+    p(θ) = peak · exp(−½ Σ_k (u_k / width)²), u = θ in units of the limits on its side of 0
+    (``tasks.limit_units``, as ``RegionSuccess``); so at a single-axis limit
+    p = peak · exp(−1 / (2 width²)) (0.044 for width 0.4), and p = 0 outside the limits (as
+    the success model). Picklable (tuples only).
+
+    Parameters
+    ----------
+    limits : (6, 2) float, m and rad, as nested tuples (``gaussian_success`` converts a task's)
+    width : float, limit units
+    peak : float in [0, 1], p at θ = 0
+    """
+
+    limits: tuple
+    width: float = 0.4
+    peak: float = 1.0
+
+    def __call__(self, theta) -> np.ndarray:
+        """p(θ): (..., 6) float (m, rad) -> (...,) float in [0, 1]."""
+        th = np.asarray(theta, dtype=np.float64)
+        lim = np.asarray(self.limits, dtype=np.float64)
+        u = limit_units(th, lim)
+        inside = ((th >= lim[:, 0]) & (th <= lim[:, 1])).all(axis=-1)
+        return np.where(inside, self.peak * np.exp(-0.5 * np.sum((u / self.width) ** 2, axis=-1)), 0.0)
+
+
+def gaussian_success(task: Task, width: float = 0.4, peak: float = 1.0) -> GaussianSuccess:
+    """``GaussianSuccess`` over the limits of ``task`` (a ``Task``, or anything with ``limits``)."""
+    lim = np.asarray(task.limits, dtype=np.float64).reshape(6, 2)
+    return GaussianSuccess(tuple(tuple(float(v) for v in row) for row in lim), width, peak)
 
 
 def _limits(task):
