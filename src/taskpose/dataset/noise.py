@@ -46,6 +46,7 @@ class StereoNoise:
     min_depth, max_depth : working range, m
     """
 
+    # the sensor's parameters: a list of fields with defaults, alike in shape to other dataclasses, no logic
     baseline: float = 0.055
     subpixel: float = 0.08
     correlation_px: float = 1.0

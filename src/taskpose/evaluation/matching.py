@@ -48,6 +48,7 @@ class Assignment:
 class MatchCounts:
     """What happened to every estimate of one results file."""
 
+    # one counter per fate of an estimate: fields, alike in shape to other dataclasses, no logic
     estimates: int = 0
     matched: int = 0
     duplicates: int = 0

@@ -65,6 +65,7 @@ class FingerSpec:
     pad_w: float
     tip: float
     length: float
+    # the finger's dimensions, m: fields, alike in shape to other dataclasses, no logic
     thickness: float = 0.010
     width: float = 0.022
     protrusion: float = 0.002
