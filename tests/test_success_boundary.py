@@ -12,6 +12,7 @@ from taskpose.sampling.procedure import sample_displacement
 from taskpose.success import BoundaryModel, SuccessModel
 from taskpose.success import boundary as bd
 from taskpose.success.synthetic import region_success
+from taskpose.tasks import limit_units
 
 LIM = np.tile([-1.0, 1.0], (6, 1))
 
@@ -149,7 +150,7 @@ def test_objective_gradient_matches_finite_differences(faces, stars):
     y = (rng.random(200) < 0.5).astype(float)
     wt = np.ones(200)
     wt[:5] = 7.0
-    u = bd._unit(theta, lim)
+    u = limit_units(theta, lim)
     lay = bd._Layout(faces, stars)
     x = bd._start(lay, rng, first=False) + rng.normal(0, 0.1, lay.n)
     f, g = bd._objective(x, lay, u, y, wt, 1e-2)

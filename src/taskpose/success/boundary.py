@@ -59,11 +59,10 @@ from pathlib import Path
 import numpy as np
 from scipy.special import expit, log_expit
 
-from .. import __version__
 from ..errors import InputError
 from ..inputs import parse_json
 from ..tasks import check_limits, limit_units
-from .model import (P_CLIP, _read_members, check_labels, check_theta, model_box, model_metadata, restore_fitted,
+from .model import (P_CLIP, check_labels, check_theta, model_box, model_metadata, read_model_file, restore_fitted,
                     save_model_file)
 
 __all__ = ["BoundaryModel", "FORMAT", "FORMAT_VERSION"]
@@ -428,15 +427,7 @@ class BoundaryModel:
     def load(cls, path) -> "BoundaryModel":
         """Read a model written by :meth:`save`, checking format, version and shapes."""
         path = Path(path)
-        if not path.is_file():
-            raise InputError("model file not found", path=path)
-        arrays = _read_members(path, MEMBERS)  # names, dtypes and shapes checked before any data is read
-        if str(arrays["format"]) != FORMAT:
-            raise InputError(f"format {str(arrays['format'])!r} is not {FORMAT!r}", path=path, field="format")
-        version = int(arrays["format_version"])
-        if version > FORMAT_VERSION or version < 1:
-            raise InputError(f"model format version {version}; this taskpose ({__version__}) reads "
-                             f"versions 1..{FORMAT_VERSION}", path=path, field="format_version")
+        arrays = read_model_file(path, FORMAT, FORMAT_VERSION, MEMBERS)  # names, dtypes, shapes checked before data
         meta = parse_json(str(arrays["metadata"]), path)  # bounded depth; malformed JSON is an InputError
         if not isinstance(meta, dict) or not isinstance(meta.get("options", {}), dict) \
                 or not isinstance(meta.get("fit", {}), dict):

@@ -702,15 +702,7 @@ class SuccessModel:
         gigabytes.
         """
         path = Path(path)
-        if not path.is_file():
-            raise InputError("model file not found", path=path)
-        arrays = _read_members(path)
-        if str(arrays["format"]) != FORMAT:
-            raise InputError(f"format {str(arrays['format'])!r} is not {FORMAT!r}", path=path, field="format")
-        version = int(arrays["format_version"])
-        if version > FORMAT_VERSION or version < 1:
-            raise InputError(f"model format version {version}; this taskpose ({__version__}) reads "
-                             f"versions 1..{FORMAT_VERSION}", path=path, field="format_version")
+        arrays = read_model_file(path, FORMAT, FORMAT_VERSION)
         meta = _check_metadata(parse_json(str(arrays["metadata"]), path), path)
         theta = check_theta(arrays["theta"], "theta", source=path)
         y = check_labels(arrays["y"], theta.shape[0], source=path)
@@ -761,6 +753,21 @@ def save_model_file(path, fmt: str, version: int, metadata: dict, **arrays) -> N
     meta = json.dumps(metadata, sort_keys=True, default=str)
     with atomic_write(path, "wb") as fh:
         np.savez(fh, format=np.array(fmt), format_version=np.array(version), **arrays, metadata=np.array(meta))
+
+
+def read_model_file(path: Path, fmt: str, version: int, members: dict | None = None) -> dict:
+    """The arrays of a task model file (``save_model_file``): ``_read_members``, then its format and
+    version checked (this taskpose reads versions 1..``version``); InputError naming file and field."""
+    if not path.is_file():
+        raise InputError("model file not found", path=path)
+    arrays = _read_members(path, members)
+    if str(arrays["format"]) != fmt:
+        raise InputError(f"format {str(arrays['format'])!r} is not {fmt!r}", path=path, field="format")
+    found = int(arrays["format_version"])
+    if found > version or found < 1:
+        raise InputError(f"model format version {found}; this taskpose ({__version__}) reads "
+                         f"versions 1..{version}", path=path, field="format_version")
+    return arrays
 
 
 def _read_members(path: Path, members: dict | None = None) -> dict:
