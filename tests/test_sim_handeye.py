@@ -157,7 +157,7 @@ def test_the_marker_window_is_a_crop_of_the_d415_image(ur5_task1):
     """The marker is detected in a centred window (MARKER_ROI_UR5) rendered by a second camera of
     the same focal length: its pixels are the full image's, and the pose found in it is the pose
     found in the full image (no noise, so the only difference is the rasteriser's)."""
-    from taskpose.sampling.marker import detect_marker_pose
+    from taskpose.setups.marker import detect_marker_pose
     from taskpose.sim.model import MARKER_ROI_UR5
 
     cell = ur5_task1
