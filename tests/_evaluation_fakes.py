@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from taskpose.se3 import phi
 from taskpose.tasks import Task
-from taskpose.dataset.bop import GtInstance, Target
+from taskpose.dataset.types import GtInstance, Target
 
 
 class AnalyticP:

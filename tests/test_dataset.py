@@ -10,9 +10,9 @@ import trimesh
 
 from taskpose.cloud import PointCloud
 from taskpose.dataset import Camera, GtInstance, Target, load_dataset
-from taskpose.dataset.bop import (models_info_entry, pose_from_bop, pose_to_bop, write_depth_png,
-                                  write_json, write_models)
+from taskpose.dataset.bop import models_info_entry, pose_from_bop, pose_to_bop, write_json, write_models
 from taskpose.dataset.camera import D415_848x480, depth_to_points, project
+from taskpose.dataset.images import write_depth_png
 from taskpose.dataset.ply import read_ply, write_ply
 from taskpose.errors import InputError
 

@@ -256,7 +256,7 @@ def v2(tmp_path_factory, task_models):
 
 def _is_symmetry(mesh, S, tol=2e-4):
     """Whether S maps the mesh's surface onto itself (its sampled points stay within ``tol`` of it)."""
-    from taskpose.dataset.bop import sample_mesh_cloud
+    from taskpose.dataset.surface import sample_mesh_cloud
 
     pts = sample_mesh_cloud(mesh.vertices, mesh.faces, spacing=2e-3, seed=1).points
     return float(_mesh_distance(mesh, pts @ S[:3, :3].T + S[:3, 3]).max()) < tol

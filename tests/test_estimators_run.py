@@ -107,7 +107,7 @@ def test_resume_skips_finished_images_and_tolerates_a_torn_line(tiny):
 
 
 def test_failures_are_recorded_with_reasons_and_the_run_goes_on(tiny):
-    from taskpose.dataset.bop import Target
+    from taskpose.dataset.types import Target
 
     out = tiny / "raises.csv"
     s = run_estimation(tiny, "raises-test", out, workers=1)

@@ -32,7 +32,7 @@ from hypothesis import strategies as st
 
 from taskpose.dataset import load_dataset
 from taskpose.dataset.authors import read_matrix_txt
-from taskpose.dataset.bop import read_depth_png, read_image
+from taskpose.dataset.images import read_depth_png, read_image
 from taskpose.dataset.pcd import read_pcd, write_pcd
 from taskpose.dataset.ply import read_ply
 from taskpose.errors import InputError

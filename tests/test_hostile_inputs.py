@@ -19,13 +19,14 @@ import pytest
 from taskpose.cli import main
 from taskpose.dataset import load_dataset
 from taskpose.dataset.authors import read_matrix_txt
-from taskpose.dataset.bop import read_depth_png, read_json
+from taskpose.dataset.images import read_depth_png
 from taskpose.dataset.pcd import read_pcd
 from taskpose.dataset.ply import read_ply
 from taskpose.errors import InputError, escape_control
 from taskpose.estimators.run import read_done, read_meta, run_estimation
 from taskpose.evaluation.results import read_bop_csv, read_matrix_folder
 from taskpose.files import OutputLocked
+from taskpose.inputs import read_json
 from taskpose.samples import read_samples
 from taskpose.sampling.log import read_log
 from taskpose.success import SuccessModel

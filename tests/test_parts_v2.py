@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 from manifold3d import Manifold
 
-from taskpose.dataset.bop import sample_mesh_cloud
+from taskpose.dataset.surface import sample_mesh_cloud
 from taskpose.dataset.camera import D415_848x480, depth_to_points
 from taskpose.dataset.models import discrete_symmetries
 from taskpose.dataset.noise import apply_noise

@@ -67,7 +67,7 @@ def run_info(args) -> int:
 
 def run_show(args) -> int:
     from ..dataset import load_dataset
-    from ..dataset.bop import write_image
+    from ..dataset.images import write_image
     from ..dataset.overview import overlay_gt
 
     img = overlay_gt(load_dataset(args.root), args.scene, args.image)

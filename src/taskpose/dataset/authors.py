@@ -1,4 +1,4 @@
-"""The layout in which the paper's authors released their dataset, behind the BopDataset interface.
+"""The layout in which the paper's authors released their dataset, behind the ``Dataset`` interface.
 
 ::
 
@@ -23,7 +23,6 @@ supplies them, else they are None.
 """
 from __future__ import annotations
 
-import functools
 import re
 from pathlib import Path
 
@@ -32,9 +31,10 @@ import numpy as np
 from ..cloud import PointCloud
 from ..errors import InputError
 from ..inputs import read_text
-from .bop import SETTINGS, GtInstance, Target, check_image_size, read_depth_png, read_image
 from .camera import Camera, depth_to_points
+from .images import check_image_size, read_depth_png, read_image
 from .pcd import read_pcd
+from .types import SETTINGS, GtInstance, Target, memoised
 
 __all__ = ["AuthorsDataset", "is_authors_layout", "read_matrix_txt", "fit_intrinsics"]
 
@@ -103,7 +103,7 @@ def _canonical(name: str) -> str:
 
 
 class AuthorsDataset:
-    """The authors' released layout (module docstring) with the BopDataset interface (metres)."""
+    """The authors' released layout (module docstring) as a ``types.Dataset`` (metres)."""
 
     def __init__(self, root):
         from ..parts import OBJ_IDS
@@ -167,7 +167,7 @@ class AuthorsDataset:
                 out[int(words[0])] = words[1]
         return out
 
-    # -- the BopDataset interface --------------------------------------------------------------
+    # -- the Dataset interface ------------------------------------------------------------------
 
     def image_ids(self, scene_id: int) -> list[int]:
         return list(self._images[int(scene_id)])
@@ -177,7 +177,7 @@ class AuthorsDataset:
         return [Target(oid, im, oid, 1, tasks.get(oid), self._settings[oid].get(im))
                 for oid in self.obj_ids for im in self._images[oid]]
 
-    @functools.lru_cache(maxsize=None)
+    @memoised
     def _camera_of_scene(self, scene_id: int):
         import cv2
 
@@ -257,7 +257,7 @@ class AuthorsDataset:
                 colors = rgb[idx[:, 0], idx[:, 1]]
         return PointCloud(pts, None, colors, "sensor")
 
-    @functools.lru_cache(maxsize=None)
+    @memoised
     def model_cloud(self, obj_id: int) -> PointCloud:
         pcd = read_pcd(self._dir(obj_id) / "model" / "model.pcd")
         ok = np.isfinite(pcd.points).all(1)

@@ -1,5 +1,12 @@
 """BOP-format datasets: read any (LM, T-LESS, YCB-V, ...) and write taskpose's.
 
+Every BOP file is read and written here, each reader beside its writer (as
+bop_toolkit's ``inout.py`` pairs each load with its save): ``BopDataset`` reads
+a dataset; ``write_models``, ``write_scene``, ``write_targets`` (``read_targets``)
+and ``write_camera_json`` write one. The files' versions are BOP's (the ``bop19``
+of the targets file); taskpose adds optional fields only, so any BOP reader reads
+taskpose's dataset.
+
 The layout (Hodan et al., BOP, https://github.com/thodan/bop_toolkit,
 docs/bop_datasets_format.md)::
 
@@ -30,10 +37,7 @@ image's) from their header, before they are decoded.
 """
 from __future__ import annotations
 
-import functools
 import json
-import os
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -41,69 +45,22 @@ import numpy as np
 from ..cloud import PointCloud
 from ..errors import InputError
 from ..files import atomic_write
-from ..inputs import (MAX_IMAGE_PIXELS, check_name, confined, image_size, json_int, json_number, json_numbers)
-from ..inputs import read_json as _read_json
+from ..inputs import MAX_IMAGE_PIXELS, check_name, confined, json_int, json_number, json_numbers, read_json
 from .camera import Camera, depth_to_points
+from .images import check_image_size, read_depth_png, read_image, read_mask
 from .ply import read_ply, write_ply
+from .types import SETTINGS, GtInstance, Target, memoised
 
-__all__ = ["Target", "GtInstance", "Camera", "BopDataset", "load_dataset", "read_json", "write_json",
-           "read_depth_png", "write_depth_png", "read_image", "SETTINGS", "TARGETS_FILE",
-           "pose_to_bop", "pose_from_bop", "write_models"]
+__all__ = ["BopDataset", "write_json", "TARGETS_FILE", "pose_to_bop", "pose_from_bop",
+           "target_from_json", "read_targets", "write_targets", "models_info_entry", "write_models",
+           "write_scene", "write_camera_json"]
 
-SETTINGS = ("single", "multi", "occ")
 TARGETS_FILE = "test_targets_bop19.json"
 _MIN_DIAMETER_MM = 1.0  # no pickable part is smaller than a millimetre: smaller means metres were written
 
 
-@dataclass(frozen=True)
-class Target:
-    """One object instance to estimate in one image (a row of BOP's test_targets)."""
-
-    scene_id: int
-    im_id: int
-    obj_id: int
-    inst_count: int = 1
-    task: str | None = None
-    setting: str | None = None
-
-
-@dataclass(frozen=True)
-class GtInstance:
-    """Ground truth of one object in one image.
-
-    Attributes
-    ----------
-    obj_id : int
-    T_sensor_model : (4, 4) float64, metres
-    visib_fract : float in [0, 1] or None (when the dataset has no scene_gt_info)
-    """
-
-    obj_id: int
-    T_sensor_model: np.ndarray
-    visib_fract: float | None = None
-
-
 # ---------------------------------------------------------------------------------------------
-# file helpers
-
-def read_json(path, what: str = "JSON file"):
-    """Load a JSON file; InputError naming the file when it is missing, not UTF-8, malformed or too deep."""
-    return _read_json(path, what)
-
-
-def check_image_size(path, expected=None) -> tuple[int, int]:
-    """(width, height) from the image's header, refused when it is not ``expected`` or over the pixel cap.
-
-    Checked before decoding: a small PNG can declare 20000 x 20000 pixels.
-    """
-    w, h = image_size(path)
-    if w * h > MAX_IMAGE_PIXELS:
-        raise InputError(f"image of {w} x {h} pixels is over the cap of {MAX_IMAGE_PIXELS} pixels", path=path)
-    if expected is not None and expected[0] and (w, h) != tuple(expected):
-        raise InputError(f"image is {w} x {h} pixels, the camera's resolution is {expected[0]} x {expected[1]}",
-                         path=path)
-    return w, h
-
+# JSON files and their fields
 
 def write_json(path, doc) -> None:
     """Write JSON atomically, one key per line at the top level (BOP's files are read by people too)."""
@@ -115,82 +72,6 @@ def write_json(path, doc) -> None:
             fh.write("[\n" + ",\n".join("  " + json.dumps(v, separators=(", ", ": ")) for v in doc) + "\n]\n")
         else:
             json.dump(doc, fh)
-
-
-def read_depth_png(path, depth_scale: float, expected_size=None) -> np.ndarray:
-    """A BOP depth PNG as metres: (H, W) float64, 0 where there is no measurement.
-
-    The file must be a single-channel 16-bit PNG (BOP stores depth * 1/depth_scale mm)
-    of ``expected_size`` (width, height) pixels when given (``check_image_size``).
-    """
-    import cv2
-
-    path = Path(path)
-    if not path.is_file():
-        raise InputError("depth image not found", path=path)
-    check_image_size(path, expected_size)
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise InputError("cannot decode the depth image", path=path)
-    if img.dtype != np.uint16 or img.ndim != 2:
-        chans = 1 if img.ndim == 2 else img.shape[2]
-        raise InputError(f"depth must be a single-channel uint16 PNG, got {img.dtype} with {chans} channel(s)",
-                         path=path)
-    return img.astype(np.float64) * (float(depth_scale) * 1e-3)
-
-
-def write_bytes(path, data: bytes, durable: bool = True) -> None:
-    """Write a file atomically (temporary file, then rename). ``durable=False`` skips the fsync:
-    still never half a file after a crash of the process, only after one of the machine."""
-    if durable:
-        with atomic_write(path, "wb") as fh:
-            fh.write(data)
-        return
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
-def write_depth_png(path, depth_m, depth_scale: float, durable: bool = True) -> None:
-    """Store metres as uint16 units of ``depth_scale`` mm (values beyond the range become 0)."""
-    import cv2
-
-    units = np.round(np.asarray(depth_m, dtype=np.float64) * (1e3 / depth_scale))
-    units[(units < 0) | (units > 65535) | ~np.isfinite(units)] = 0
-    ok, buf = cv2.imencode(".png", units.astype(np.uint16), [cv2.IMWRITE_PNG_COMPRESSION, 3])
-    write_bytes(path, buf.tobytes(), durable)
-
-
-def read_image(path, expected_size=None) -> np.ndarray:
-    """An RGB (or gray, returned as RGB) image: (H, W, 3) uint8 (size checked as in ``check_image_size``)."""
-    import cv2
-
-    path = Path(path)
-    if not path.is_file():
-        raise InputError("image not found", path=path)
-    check_image_size(path, expected_size)
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise InputError("image not found or not decodable", path=path)
-    if img.dtype == np.uint16:
-        img = (img / 257).astype(np.uint8)
-    if img.ndim == 2:
-        return np.repeat(img[:, :, None], 3, axis=2)
-    return np.ascontiguousarray(img[:, :, 2::-1])
-
-
-def write_image(path, rgb, quality: int = 95, durable: bool = True) -> None:
-    """Write an RGB image (JPEG or PNG by suffix) atomically."""
-    import cv2
-
-    path = Path(path)
-    bgr = np.ascontiguousarray(np.asarray(rgb, dtype=np.uint8)[:, :, ::-1]) if np.ndim(rgb) == 3 else rgb
-    params = [cv2.IMWRITE_JPEG_QUALITY, quality] if path.suffix.lower() in (".jpg", ".jpeg") else \
-        [cv2.IMWRITE_PNG_COMPRESSION, 3]
-    ok, buf = cv2.imencode(path.suffix, bgr, params)
-    write_bytes(path, buf.tobytes(), durable)
 
 
 def pose_to_bop(T) -> dict:
@@ -255,24 +136,50 @@ def target_from_json(row, path, k: int) -> Target:
     return Target(*ids, count, task, setting)
 
 
+def target_to_json(t: Target) -> dict:
+    """A targets-file row of ``t`` (BOP's keys in BOP's order, then taskpose's ``setting`` and ``task``)."""
+    return {"im_id": int(t.im_id), "inst_count": int(t.inst_count), "obj_id": int(t.obj_id),
+            "scene_id": int(t.scene_id), "setting": t.setting, "task": t.task}
+
+
+def read_targets(path, obj_ids=None, images=None) -> list[Target]:
+    """The rows of a targets file (BOP's ``test_targets_bop19.json``, taskpose's ``task`` and ``setting``
+    optional), each field checked (``target_from_json``).
+
+    Parameters
+    ----------
+    path : the JSON file (a list of objects)
+    obj_ids : the dataset's object ids, or None; a target of another object is refused
+    images : set of (scene_id, im_id) of the dataset, or None; a target of another image is refused
+
+    Raises
+    ------
+    InputError : naming the file, the row and the field
+    """
+    rows = read_json(path, "targets file")
+    if not isinstance(rows, list):
+        raise InputError("expected a list of targets", path=path)
+    out = []
+    for k, row in enumerate(rows):
+        t = target_from_json(row, path, k)
+        if obj_ids is not None and t.obj_id not in obj_ids:
+            raise InputError(f"unknown obj_id {t.obj_id}", path=path, row=k, field="obj_id")
+        if images is not None and (t.scene_id, t.im_id) not in images:
+            raise InputError(f"no image {t.im_id} in scene {t.scene_id}", path=path, row=k)
+        if t.setting is not None and t.setting not in SETTINGS:
+            raise InputError(f"unknown setting {t.setting!r}; expected one of {list(SETTINGS)}", path=path,
+                             row=k, field="setting")
+        out.append(t)
+    return out
+
+
+def write_targets(path, targets) -> None:
+    """Write a targets file (``read_targets`` reads it back), atomically."""
+    write_json(path, [target_to_json(t) for t in targets])
+
+
 # ---------------------------------------------------------------------------------------------
 # reader
-
-
-def _memoised(method):
-    """Cache a method's results on its instance (``functools.lru_cache`` on a method would
-    keep every dataset object, and its models, alive for the life of the process)."""
-    name = method.__name__
-
-    @functools.wraps(method)
-    def cached(self, *args):
-        memo = self.__dict__.setdefault("_memo", {})
-        key = (name, *args)
-        if key not in memo:
-            memo[key] = method(self, *args)
-        return memo[key]
-
-    return cached
 
 
 class BopDataset:
@@ -422,21 +329,7 @@ class BopDataset:
                         counts[int(g["obj_id"])] = counts.get(int(g["obj_id"]), 0) + 1
                     out += [Target(sid, im_id, o, c) for o, c in sorted(counts.items())]
             return out
-        rows = read_json(path, "targets file")
-        if not isinstance(rows, list):
-            raise InputError("expected a list of targets", path=path)
-        out = []
-        for k, row in enumerate(rows):
-            t = target_from_json(row, path, k)
-            if t.obj_id not in self._models_info:
-                raise InputError(f"unknown obj_id {t.obj_id}", path=path, row=k, field="obj_id")
-            if t.scene_id not in self._gts or t.im_id not in self._cams[t.scene_id]:
-                raise InputError(f"no image {t.im_id} in scene {t.scene_id}", path=path, row=k)
-            if t.setting is not None and t.setting not in SETTINGS:
-                raise InputError(f"unknown setting {t.setting!r}; expected one of {list(SETTINGS)}", path=path,
-                                 row=k, field="setting")
-            out.append(t)
-        return out
+        return read_targets(path, self._models_info, {(s, i) for s, cams in self._cams.items() for i in cams})
 
     # -- images -------------------------------------------------------------------------------
 
@@ -463,7 +356,7 @@ class BopDataset:
         return Camera(K=np.asarray(doc["cam_K"], dtype=np.float64).reshape(3, 3),
                       depth_scale=float(doc.get("depth_scale", 1.0)), width=w, height=h)
 
-    @_memoised
+    @memoised
     def _image_shape(self, scene_id: int):
         """(width, height) of the scene's first depth image (else RGB image), from its header."""
         im_id = self.image_ids(scene_id)[0]
@@ -521,17 +414,11 @@ class BopDataset:
 
     def mask_visib(self, scene_id: int, im_id: int, gt_index: int) -> np.ndarray:
         """(H, W) bool: where instance ``gt_index`` of scene_gt.json is visible."""
-        import cv2
-
         p = self._scene_dir(scene_id) / "mask_visib" / f"{int(im_id):06d}_{int(gt_index):06d}.png"
         if not p.is_file():
             raise InputError("visibility mask not found", path=p)
         cam = self.camera(scene_id, im_id)
-        check_image_size(p, (cam.width, cam.height))
-        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-        if img is None:
-            raise InputError("visibility mask not found or not decodable", path=p)
-        return (img if img.ndim == 2 else img[:, :, 0]) > 0
+        return read_mask(p, (cam.width, cam.height))
 
     def scene_cloud(self, scene_id: int, im_id: int, mask=None) -> PointCloud:
         """The image as a coloured point cloud (metres, sensor frame), optionally inside ``mask``."""
@@ -571,7 +458,7 @@ class BopDataset:
             raise InputError(f"unknown obj_id {obj_id}; the dataset has {self.obj_ids}",
                              path=self._models_dir / "models_info.json") from None
 
-    @_memoised
+    @memoised
     def _ply(self, obj_id: int):
         path = self._models_dir / f"obj_{int(obj_id):06d}.ply"
         ply = read_ply(path)
@@ -596,7 +483,7 @@ class BopDataset:
             mesh.visual.vertex_colors = np.concatenate([ply.colors, np.full((len(ply.colors), 1), 255, np.uint8)], 1)
         return mesh
 
-    @_memoised
+    @memoised
     def model_cloud(self, obj_id: int) -> PointCloud:
         """The object model as a point cloud (metres, model frame).
 
@@ -612,6 +499,8 @@ class BopDataset:
         ply = self._ply(int(obj_id))
         if ply.faces is None:
             return PointCloud(ply.vertices * 1e-3, ply.normals, ply.colors, "model")
+        from .surface import sample_mesh_cloud
+
         return sample_mesh_cloud(ply.vertices * 1e-3, ply.faces, ply.colors, spacing=1e-3, seed=0)
 
     # -- tasks --------------------------------------------------------------------------------
@@ -656,60 +545,6 @@ class BopDataset:
     def __repr__(self) -> str:
         return f"BopDataset({str(self.root)!r}, split={self.split!r}, objects={self.obj_ids}, " \
                f"scenes={len(self.scene_ids)}, targets={len(self._targets)})"
-
-
-def sample_mesh_cloud(vertices, faces, colors=None, spacing: float = 1e-3, seed=0,
-                      max_points: int = 200_000) -> PointCloud:
-    """Points sampled uniformly on a triangle mesh, about one per ``spacing``² of area.
-
-    Parameters
-    ----------
-    vertices : (V, 3) float, metres; faces : (F, 3) int; colors : (V, 3) uint8 or None
-    """
-    rng = np.random.default_rng(seed)
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-    cross = np.cross(b - a, c - a)
-    area = 0.5 * np.linalg.norm(cross, axis=1)
-    n = int(np.clip(area.sum() / spacing**2, 1000, max_points))
-    tri = rng.choice(len(f), size=n, p=area / area.sum())
-    r1, r2 = rng.random(n), rng.random(n)
-    s = np.sqrt(r1)
-    w = np.stack([1 - s, s * (1 - r2), s * r2], axis=1)
-    pts = w[:, :1] * a[tri] + w[:, 1:2] * b[tri] + w[:, 2:] * c[tri]
-    normals = cross[tri] / np.maximum(np.linalg.norm(cross[tri], axis=1, keepdims=True), 1e-300)
-    cols = None
-    if colors is not None:
-        cc = np.asarray(colors, dtype=np.float64)
-        cols = np.round(w[:, :1] * cc[f[tri, 0]] + w[:, 1:2] * cc[f[tri, 1]] + w[:, 2:] * cc[f[tri, 2]]).astype(np.uint8)
-    return PointCloud(pts, normals, cols, "model")
-
-
-def load_dataset(root, split: str | None = None):
-    """Open a dataset: any BOP dataset, or the layout the paper's authors released.
-
-    Parameters
-    ----------
-    root : folder. BOP when it has ``models/models_info.json``; the authors' layout
-        when its sub-folders hold ``scenes/`` and ``gt/``.
-    split : BOP split folder (default: ``test`` or the first ``test*``).
-
-    Returns
-    -------
-    BopDataset or AuthorsDataset (same interface)
-    """
-    root = Path(root)
-    if not root.is_dir():
-        raise InputError("dataset folder not found", path=root)
-    if (root / "models").is_dir() or any(root.glob("test*")):
-        return BopDataset(root, split)
-    from .authors import AuthorsDataset, is_authors_layout
-
-    if is_authors_layout(root):
-        return AuthorsDataset(root)
-    raise InputError("neither a BOP dataset (models/models_info.json) nor the authors' layout "
-                     "(<object>/scenes, <object>/gt)", path=root)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -765,3 +600,31 @@ def write_models(root, meshes: dict, clouds: dict | None = None, symmetries: dic
     for obj_id, cloud in sorted((clouds or {}).items()):
         write_ply(root / "models_reconstructed" / f"obj_{obj_id:06d}.ply", cloud.points * 1e3, cloud.normals,
                   cloud.colors)
+
+
+def write_scene(scene_dir, cameras: dict, gts: dict, gt_infos: dict, grasps: dict | None = None) -> None:
+    """Write one scene's annotations: ``scene_camera.json``, ``scene_gt.json``, ``scene_gt_info.json``
+    and, when given, taskpose's ``scene_grasp.json`` (``BopDataset`` reads them back).
+
+    Parameters
+    ----------
+    scene_dir : the scene folder (``<split>/SSSSSS``)
+    cameras : {im_id: {"cam_K": 9 numbers, "depth_scale": mm per unit, ...}}
+    gts : {im_id: [{"cam_R_m2c": 9, "cam_t_m2c": 3 (mm), "obj_id": int}, ...]} (``pose_to_bop``)
+    gt_infos : {im_id: [{"bbox_obj", "bbox_visib", "px_count_*", "visib_fract"}, ...]}
+    grasps : {im_id: [{"obj_id", "task", "cam_R_g2c", "cam_t_g2c" (mm)}]} or None
+    """
+    scene_dir = Path(scene_dir)
+    write_json(scene_dir / "scene_camera.json", cameras)
+    write_json(scene_dir / "scene_gt.json", gts)
+    write_json(scene_dir / "scene_gt_info.json", gt_infos)
+    if grasps is not None:
+        write_json(scene_dir / "scene_grasp.json", grasps)
+
+
+def write_camera_json(root, camera: Camera) -> None:
+    """Write ``camera.json`` (BOP's dataset-wide camera: fx, fy, cx, cy, depth_scale, width, height)."""
+    K = camera.K
+    write_json(Path(root) / "camera.json", {"cx": float(K[0, 2]), "cy": float(K[1, 2]),
+                                            "depth_scale": camera.depth_scale, "fx": float(K[0, 0]),
+                                            "fy": float(K[1, 1]), "height": camera.height, "width": camera.width})

@@ -39,11 +39,12 @@ from ..errors import InputError
 from ..files import append_durably, atomic_write, sha256_file
 from ..inputs import decode_text, parse_json, read_json, read_npz
 from ..parallel import item_rng, make_executor, progress_bar
-from .bop import (SETTINGS, TARGETS_FILE, pose_to_bop, write_bytes, write_depth_png, write_image, write_json,
-                  write_models)
+from .bop import TARGETS_FILE, pose_to_bop, write_camera_json, write_models, write_scene, write_targets
 from .camera import D415_848x480
+from .images import write_depth_png, write_image, write_mask
 from .noise import StereoNoise, apply_noise
 from .render import Renderer
+from .types import SETTINGS, Target
 
 __all__ = ["BuildConfig", "build_dataset", "scene_id_of", "INFO_FILE", "dataset_parts_version"]
 
@@ -157,13 +158,6 @@ def _bbox(mask):
     return [int(cols.min()), int(rows.min()), int(cols.max() - cols.min() + 1), int(rows.max() - rows.min() + 1)]
 
 
-def _write_mask(path, mask):
-    import cv2
-
-    ok, buf = cv2.imencode(".png", mask.astype(np.uint8) * 255)
-    write_bytes(path, buf.tobytes(), durable=False)
-
-
 def render_image(job: dict) -> dict:
     """Generate, render and write one test image; return its annotations (the BOP entries).
 
@@ -200,8 +194,8 @@ def render_image(job: dict) -> dict:
         full, px_all, bbox_obj = renderer.silhouette(k, camera, T_ws)
         visib = view.label == k
         px_visib = int(visib.sum())
-        _write_mask(sdir / "mask" / f"{im:06d}_{g:06d}.png", full)
-        _write_mask(sdir / "mask_visib" / f"{im:06d}_{g:06d}.png", visib)
+        write_mask(sdir / "mask" / f"{im:06d}_{g:06d}.png", full)
+        write_mask(sdir / "mask_visib" / f"{im:06d}_{g:06d}.png", visib)
         gts.append({**pose_to_bop(T_sm), "obj_id": int(obj.obj_id)})
         infos.append({"bbox_obj": list(bbox_obj), "bbox_visib": _bbox(visib), "px_count_all": int(px_all),
                       "px_count_valid": int((visib & (depth > 0)).sum()), "px_count_visib": px_visib,
@@ -555,21 +549,15 @@ def _write_annotations(out: Path, cfg: BuildConfig, done: dict, task_report: dic
     visib: dict[str, list] = {s: [] for s in SETTINGS}
     for sid in sorted(by_scene):
         recs = sorted(by_scene[sid], key=lambda r: r["im_id"])
-        sdir = out / "test" / f"{sid:06d}"
-        write_json(sdir / "scene_camera.json", {str(r["im_id"]): r["camera"] for r in recs})
-        write_json(sdir / "scene_gt.json", {str(r["im_id"]): r["gt"] for r in recs})
-        write_json(sdir / "scene_gt_info.json", {str(r["im_id"]): r["gt_info"] for r in recs})
-        write_json(sdir / "scene_grasp.json", {str(r["im_id"]): r["grasp"] for r in recs})
+        write_scene(out / "test" / f"{sid:06d}", {r["im_id"]: r["camera"] for r in recs},
+                    {r["im_id"]: r["gt"] for r in recs}, {r["im_id"]: r["gt_info"] for r in recs},
+                    {r["im_id"]: r["grasp"] for r in recs})
         for r in recs:
             t = r["target"]
-            targets.append({"im_id": r["im_id"], "inst_count": 1, "obj_id": t["obj_id"], "scene_id": sid,
-                            "setting": t["setting"], "task": t["task"]})
+            targets.append(Target(sid, r["im_id"], t["obj_id"], 1, t["task"], t["setting"]))
             visib[t["setting"]].append(r["gt_info"][0]["visib_fract"])
-    write_json(out / TARGETS_FILE, targets)
-    cam = D415_848x480(cfg.depth_scale)
-    write_json(out / "camera.json", {"cx": float(cam.K[0, 2]), "cy": float(cam.K[1, 2]), "depth_scale": cfg.depth_scale,
-                                     "fx": float(cam.K[0, 0]), "fy": float(cam.K[1, 1]), "height": cam.height,
-                                     "width": cam.width})
+    write_targets(out / TARGETS_FILE, targets)
+    write_camera_json(out, D415_848x480(cfg.depth_scale))
     return {
         "format": "taskpose-bop", "taskpose_version": __version__, "parts_version": cfg.parts_version,
         "config": {**cfg.content_key(), "images_per_setting": cfg.images_per_setting},

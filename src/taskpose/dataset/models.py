@@ -168,7 +168,7 @@ def discrete_symmetries(mesh, tol: float = 2e-4, orders=(2, 3, 4, 6), spacing: f
     """
     import open3d as o3d
 
-    from .bop import sample_mesh_cloud
+    from .surface import sample_mesh_cloud
 
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)

@@ -433,11 +433,9 @@ def _targets(dataset, targets):
     if targets is None:
         return dataset.targets()
     if isinstance(targets, (str, Path)):
-        from ..dataset.bop import read_json, target_from_json
-        rows = read_json(targets, "targets file")
-        if not isinstance(rows, list):
-            raise InputError("expected a list of targets", path=targets)
-        return [target_from_json(r, targets, k) for k, r in enumerate(rows)]
+        from ..dataset.bop import read_targets
+        images = {(int(s), int(i)) for s in dataset.scene_ids for i in dataset.image_ids(s)}
+        return read_targets(targets, set(dataset.obj_ids), images)
     return list(targets)
 
 
