@@ -8,7 +8,8 @@ import pytest
 from taskpose.cli import main
 from taskpose.dataset import load_dataset
 from taskpose.estimators import Estimator, register_estimator
-from taskpose.estimators.run import failures_path, format_result_row, read_done, run_estimation
+from taskpose.estimators.run import run_estimation
+from taskpose.evaluation.results import failures_path, format_result_row, read_done
 from taskpose.evaluation.results import read_bop_csv
 
 TINY = Path(__file__).parent / "fixtures" / "bop_tiny"

@@ -189,7 +189,7 @@ def test_in_the_mujoco_cell_the_ground_truth_succeeds_and_benchmark_executes(tmp
     from taskpose.cli import main
     from taskpose.dataset import load_dataset
     from taskpose.dataset.build import build_dataset
-    from taskpose.estimators.run import format_result_row
+    from taskpose.evaluation.results import format_result_row
 
     root = tmp_path / "ds"
     build_dataset(root, images_per_setting=1, parts=("faceplate",), workers=1, model_views=12, progress=False,

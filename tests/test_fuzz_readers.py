@@ -36,8 +36,8 @@ from taskpose.dataset.images import read_depth_png, read_image
 from taskpose.dataset.pcd import read_pcd, write_pcd
 from taskpose.dataset.ply import read_ply
 from taskpose.errors import InputError
-from taskpose.estimators.run import format_result_row, read_done, read_meta, results_meta
-from taskpose.evaluation.results import read_bop_csv
+from taskpose.estimators.run import results_meta
+from taskpose.evaluation.results import format_result_row, read_bop_csv, read_done, read_meta
 from taskpose.features.pipeline import load_features
 from taskpose.samples import read_poses, read_samples
 from taskpose.sampling.log import COLUMNS, read_log

@@ -23,8 +23,8 @@ from taskpose.dataset.images import read_depth_png
 from taskpose.dataset.pcd import read_pcd
 from taskpose.dataset.ply import read_ply
 from taskpose.errors import InputError, escape_control
-from taskpose.estimators.run import read_done, read_meta, run_estimation
-from taskpose.evaluation.results import read_bop_csv, read_matrix_folder
+from taskpose.estimators.run import run_estimation
+from taskpose.evaluation.results import read_bop_csv, read_done, read_matrix_folder, read_meta
 from taskpose.files import OutputLocked
 from taskpose.inputs import read_json
 from taskpose.samples import read_samples
@@ -453,10 +453,10 @@ def test_a_latin1_failures_sidecar_is_an_input_error(tmp_path):
     from taskpose.evaluation.benchmark import estimator_failures
 
     (tmp_path / "m.csv").write_text("scene_id,im_id,obj_id,score,R,t,time\n")
-    (tmp_path / "m.failures.csv").write_bytes("scene_id,im_id,obj_id,reason\n1,0,1,caf\xe9\n".encode("latin-1"))
+    (tmp_path / "m.failures.csv").write_bytes("scene_id,im_id,obj_id,reason,time\n1,0,1,caf\xe9,0.1\n".encode("latin-1"))
     with pytest.raises(InputError, match="not UTF-8 text: byte 0xe9 at line 2"):
         estimator_failures(tmp_path / "m.csv")
-    (tmp_path / "m.failures.csv").write_text("scene_id,im_id,obj_id,reason\n1,0,1," + "x" * 70000 + "\n")
+    (tmp_path / "m.failures.csv").write_text("scene_id,im_id,obj_id,reason,time\n1,0,1," + "x" * 70000 + ",0.1\n")
     with pytest.raises(InputError, match="row 2: a field is longer than 65536 characters"):
         estimator_failures(tmp_path / "m.csv")
 

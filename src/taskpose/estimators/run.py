@@ -1,5 +1,8 @@
 """Run one estimator over a dataset's targets and write the BOP results CSV, resumably.
 
+The files (results CSV, failures sidecar) are read and written by
+:mod:`taskpose.evaluation.results`; this module decides what a run appends.
+
 Rows are appended (and fsynced) as images finish, so an interrupted run
 resumes where it stopped: targets already in the results CSV or in its
 failures sidecar are not redone. The sidecar ``<out>.failures.csv`` keeps
@@ -36,19 +39,17 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..evaluation.results import (FAILURES_HEADER, RESULTS_FORMAT, RESULTS_HEADER, canonical_params, failures_path,
+                                  format_failure_row, format_result_row, open_append, read_run_file)
 from ..files import append_durably, exclusive_lock
-from ..inputs import csv_cells, decode_text, header_entry, parse_json
+from ..inputs import parse_json
 from ..parallel import make_executor
 from ..se3 import is_rigid
 from .base import PoseEstimate, get_estimator
 
-__all__ = ["run_estimation", "RunSummary", "RESULTS_HEADER", "FAILURES_HEADER", "failures_path",
-           "format_result_row", "read_done", "estimate_target", "estimator_cache_info", "clear_estimator_cache",
-           "prefit", "RESULTS_FORMAT", "results_meta", "read_meta", "dataset_fingerprint", "canonical_params"]
+__all__ = ["run_estimation", "RunSummary", "estimate_target", "estimator_cache_info", "clear_estimator_cache",
+           "prefit", "results_meta", "dataset_fingerprint"]
 
-RESULTS_HEADER = ["scene_id", "im_id", "obj_id", "score", "R", "t", "time"]
-FAILURES_HEADER = ["scene_id", "im_id", "obj_id", "reason", "time"]
-RESULTS_FORMAT = "taskpose-results 1"
 #: The ``#`` metadata a resumed run must match.
 RESUME_KEYS = ("method", "params", "dataset")
 
@@ -62,31 +63,6 @@ class RunSummary:
     estimated: int
     failed: int
     skipped: int
-
-
-def failures_path(out_csv) -> Path:
-    """The failures sidecar of a results CSV: ``results.csv`` -> ``results.failures.csv``."""
-    out = Path(out_csv)
-    return out.with_name(out.stem + ".failures.csv")
-
-
-def format_result_row(scene_id: int, im_id: int, obj_id: int, score: float, T_sensor_model, time_s: float) -> str:
-    """One BOP results line: R row-major (9 values), t in millimetres (3 values), time in seconds."""
-    T = np.asarray(T_sensor_model, dtype=np.float64)
-    R = " ".join(f"{v:.9g}" for v in T[:3, :3].ravel())
-    t = " ".join(f"{v * 1000.0:.6f}" for v in T[:3, 3])
-    return f"{int(scene_id)},{int(im_id)},{int(obj_id)},{float(score):.6g},{R},{t},{float(time_s):.4f}\n"
-
-
-def canonical_params(params: dict) -> str:
-    """Parameters as one line of canonical JSON (sorted keys, ASCII).
-
-    Every structural comma is followed by a space and a comma closing a
-    string is written ``\\u002c``, so no CSV cell of the line starts with a
-    quote and a CSV reader never runs on into the next line.
-    """
-    text = json.dumps(params, sort_keys=True, ensure_ascii=True, separators=(", ", ": "), default=repr)
-    return text.replace(',"', '\\u002c"')
 
 
 def dataset_fingerprint(dataset) -> str:
@@ -109,42 +85,9 @@ def results_meta(method: str, params: dict, dataset) -> dict[str, str]:
             "dataset": dataset_fingerprint(dataset)}
 
 
-def _read_file(path: Path, header: list[str]) -> tuple[dict, set]:
-    """The ``#`` metadata and the (scene_id, im_id, obj_id) keys of the complete rows of a results file."""
-    keys: set = set()
-    meta: dict[str, str] = {}
-    if not path.is_file() or path.stat().st_size == 0:
-        return meta, keys
-    seen_header = False
-    for row, line in enumerate(decode_text(path.read_bytes(), path).splitlines(), 1):
-        if not seen_header and line.startswith("#"):
-            entry = header_entry(line)
-            if entry:
-                meta[entry[0]] = entry[1]
-            continue
-        cells = csv_cells(line, path, row)
-        if not seen_header:
-            if [c.strip() for c in cells] != header:
-                raise InputError(f"expected the header {','.join(header)}, got {line[:200]}", path=path, row=row)
-            seen_header = True
-        elif _complete(cells, header):
-            keys.add((int(cells[0]), int(cells[1]), int(cells[2])))
-        # else: a half-written last line of a crashed run; ignored, so the target is redone
-    return meta, keys
-
-
-def _read_keys(path: Path, header: list[str]) -> set:
-    return _read_file(path, header)[1]
-
-
-def read_meta(out_csv) -> dict:
-    """The ``#`` metadata of a results CSV (empty for a file written before it existed, or none)."""
-    return _read_file(Path(out_csv), RESULTS_HEADER)[0]
-
-
 def _check_resume(path: Path, header: list[str], want: dict) -> set:
     """The keys done in ``path``; InputError when its metadata is of another method, parameters or dataset."""
-    have, keys = _read_file(path, header)
+    have, keys = read_run_file(path, header)
     if not path.is_file() or path.stat().st_size == 0:
         return keys
     if not have:
@@ -164,44 +107,6 @@ def _check_resume(path: Path, header: list[str], want: dict) -> set:
                              f"with params {want['params']} on dataset {want['dataset'][:12]} (they differ in "
                              f"{key}): give another output file", path=path, field=key)
     return keys
-
-
-def _complete(row: list[str], header: list[str]) -> bool:
-    if len(row) != len(header):
-        return False
-    try:
-        int(row[0]), int(row[1]), int(row[2])
-        float(row[-1])
-        if header is RESULTS_HEADER:
-            float(row[3])
-            return len([float(v) for v in row[4].split()]) == 9 and len([float(v) for v in row[5].split()]) == 3
-    except ValueError:
-        return False
-    return True
-
-
-def read_done(out_csv) -> set:
-    """(scene_id, im_id, obj_id) of the targets with a result or a recorded failure."""
-    out = Path(out_csv)
-    return _read_keys(out, RESULTS_HEADER) | _read_keys(failures_path(out), FAILURES_HEADER)
-
-
-def _open_append(path: Path, header: list[str], meta: dict):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    new = not path.is_file() or path.stat().st_size == 0
-    fh = open(path, "a+", newline="", encoding="utf-8")
-    if not new:
-        fh.seek(0, 2)
-        fh.seek(fh.tell() - 1)
-        if fh.read(1) != "\n":  # a crashed run left half a line: close it so it is skipped on read
-            append_durably(fh, "\n")
-    else:
-        append_durably(fh, "".join(f"# {k}: {v}\n" for k, v in meta.items()) + ",".join(header) + "\n")
-    return fh
-
-
-def _clean(reason: str) -> str:
-    return " ".join(str(reason).replace(",", ";").split())[:500]
 
 
 # ---------------------------------------------------------------- worker side
@@ -513,8 +418,8 @@ def _run_locked(dataset, method, params, out, fail_path, meta, todo_all, done, w
     todo.sort(key=lambda t: (t.obj_id, t.scene_id, t.im_id))  # a worker meets each object in a run of images
     skipped = len(todo_all) - len(todo)
     n_ok = n_failed = 0
-    res_fh = _open_append(out, RESULTS_HEADER, meta)
-    fail_fh = _open_append(fail_path, FAILURES_HEADER, meta)
+    res_fh = open_append(out, RESULTS_HEADER, meta)
+    fail_fh = open_append(fail_path, FAILURES_HEADER, meta)
     try:
         if executor is None and (workers is not None and int(workers) <= 1 or len(todo) <= 1):
             ex = make_executor(1)
@@ -542,7 +447,7 @@ def _run_locked(dataset, method, params, out, fail_path, meta, todo_all, done, w
                     n_ok += 1
                 else:
                     reason, elapsed = payload
-                    append_durably(fail_fh, f"{t.scene_id},{t.im_id},{t.obj_id},{_clean(reason)},{elapsed:.4f}\n")
+                    append_durably(fail_fh, format_failure_row(t.scene_id, t.im_id, t.obj_id, reason, elapsed))
                     n_failed += 1
     finally:
         res_fh.close()

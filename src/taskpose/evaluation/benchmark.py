@@ -33,11 +33,10 @@ from pathlib import Path
 import numpy as np
 
 from ..files import atomic_write, sha256_file
-from ..inputs import csv_cells, read_text
 from ..parallel import progress_bar
 from . import figures as figs
 from . import manifest, tables
-from .results import read_results
+from .results import failures_path, read_failures, read_results
 from .scoring import SCORE_COLUMNS, SETTINGS, EvaluationContext, score_results, summarize
 
 __all__ = ["evaluate", "benchmark", "versions", "dataset_facts", "task_facts", "write_csv", "jsonable"]
@@ -140,18 +139,11 @@ def estimator_failures(results_path, top=10) -> dict:
     InputError when it is not UTF-8 or holds a cell over ``inputs.MAX_FIELD_CHARS``.
     """
     p = Path(results_path)
-    side = p.with_name(p.stem + ".failures.csv")
+    side = failures_path(p)
     if not p.is_file() or not side.is_file():
         return {"n": 0, "reasons": {}}
-    counts, columns = {}, None
-    for row, line in enumerate(read_text(side, "failures file").splitlines(), 1):
-        if line.startswith("#") or not line.strip():
-            continue
-        cells = csv_cells(line, side, row)
-        if columns is None:
-            columns = [c.strip() for c in cells]
-            continue
-        rec = dict(zip(columns, cells))
+    counts = {}
+    for rec in read_failures(side):
         reason = (rec.get("reason") or "unknown").strip()[:120]
         counts[reason] = counts.get(reason, 0) + 1
     ranked = sorted(counts.items(), key=lambda kv: -kv[1])

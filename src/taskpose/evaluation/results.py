@@ -1,4 +1,4 @@
-"""Reading pose-estimation results: the BOP CSV and 4x4 text matrices per image.
+"""Pose-estimation results files: the BOP CSV (read and written) and 4x4 text matrices per image (read).
 
 Every row is checked on its own; a bad row becomes a ``RowDefect`` (counted
 and reported with its reason) and never stops the reading of the others.
@@ -11,6 +11,21 @@ BOP CSV (https://bop.felk.cvut.cz/challenges, "Format of results")::
 R row-major, t in MILLIMETRES, time in seconds (or -1). Inside taskpose the
 estimate is a (4, 4) ``T_sensor_model`` in metres.
 
+taskpose's estimation runs (``estimators.run``) write the same CSV with ``#``
+lines first (BOP readers skip them), and a failures sidecar
+``<stem>.failures.csv`` of the images that got no pose::
+
+    # format: taskpose-results 1
+    # method: gc
+    # params: {"gc_threshold": 8}
+    # dataset: <dataset fingerprint>
+    scene_id,im_id,obj_id,score,R,t,time          (failures: scene_id,im_id,obj_id,reason,time)
+
+``format_result_row``/``format_failure_row`` and ``open_append`` write them;
+``read_bop_csv``, ``read_run_file`` (the ``#`` lines and the keys done, for a resumed
+run) and ``read_failures`` read them. A file whose ``format`` is another version is
+refused; a file without one (any BOP CSV) is version 1.
+
 Matrix folders (the paper authors' format): one text file per image holding
 one or more 4x4 matrices (4 rows of 4 numbers each, METRES), best first;
 the file's relative path gives ``scene_id`` and ``im_id`` (and ``obj_id``) as
@@ -20,6 +35,7 @@ id), a part's folder and the image number: ``motor_cap_1/0005_pose.txt``.
 """
 from __future__ import annotations
 
+import json
 import re as _re
 from collections import Counter
 from dataclasses import dataclass, field
@@ -28,12 +44,20 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..inputs import csv_cells, read_text
+from ..files import append_durably
+from ..formats import check_format, format_header, format_name, read_header
+from ..inputs import csv_cells, decode_text, read_text
 
 __all__ = ["Estimate", "RowDefect", "Results", "read_results", "read_bop_csv", "read_matrix_folder",
-           "method_name", "DEFECT_KINDS", "BOP_COLUMNS"]
+           "method_name", "DEFECT_KINDS", "BOP_COLUMNS", "RESULTS_FORMAT", "RESULTS_HEADER", "FAILURES_HEADER",
+           "failures_path", "format_result_row", "format_failure_row", "canonical_params", "open_append",
+           "read_run_file", "read_meta", "read_done", "read_failures"]
 
 BOP_COLUMNS = ("scene_id", "im_id", "obj_id", "score", "R", "t", "time")
+RESULTS_HEADER = list(BOP_COLUMNS)
+FAILURES_HEADER = ["scene_id", "im_id", "obj_id", "reason", "time"]
+_FORMAT_NAME = "taskpose-results"
+RESULTS_FORMAT = format_name(_FORMAT_NAME, 1)
 DEFECT_KINDS = ("columns", "id", "number", "nan", "rotation", "t_units", "parse")
 
 ROTATION_ATOL = 1e-3  # results are often written with 6 significant digits
@@ -148,13 +172,15 @@ def read_bop_csv(path, method=None, min_t_norm_mm=MIN_T_NORM_MM) -> Results:
     Raises
     ------
     InputError if the file is missing, not UTF-8, empty or has no BOP header (naming the file
-    and the line).
+    and the line), or its ``# format`` is not ``taskpose-results`` of a version this taskpose reads.
     """
     path = Path(path)
     method = method or method_name(path)
     estimates, defects = [], []
     header = None
-    for lineno, line in enumerate(read_text(path, "results file").splitlines(), 1):
+    lines = read_text(path, "results file").splitlines()
+    check_format(read_header(lines)[0].get("format"), _FORMAT_NAME, path=path, what="a results file")
+    for lineno, line in enumerate(lines, 1):
         if not line.strip():
             continue
         try:
@@ -315,3 +341,115 @@ def read_results(path, method=None, obj_id=None) -> Results:
     if p.is_dir():
         return read_matrix_folder(p, method=method, obj_id=obj_id)
     return read_bop_csv(p, method=method)
+
+
+# ---------------------------------------------------------------------------------------------
+# the files of an estimation run: written row by row, read back to resume
+
+def failures_path(out_csv) -> Path:
+    """The failures sidecar of a results CSV: ``results.csv`` -> ``results.failures.csv``."""
+    out = Path(out_csv)
+    return out.with_name(out.stem + ".failures.csv")
+
+
+def format_result_row(scene_id: int, im_id: int, obj_id: int, score: float, T_sensor_model, time_s: float) -> str:
+    """One BOP results line: R row-major (9 values), t in millimetres (3 values), time in seconds."""
+    T = np.asarray(T_sensor_model, dtype=np.float64)
+    R = " ".join(f"{v:.9g}" for v in T[:3, :3].ravel())
+    t = " ".join(f"{v * 1000.0:.6f}" for v in T[:3, 3])
+    return f"{int(scene_id)},{int(im_id)},{int(obj_id)},{float(score):.6g},{R},{t},{float(time_s):.4f}\n"
+
+
+def format_failure_row(scene_id: int, im_id: int, obj_id: int, reason: str, time_s: float) -> str:
+    """One failures line; the reason on one line, its commas as ';', at most 500 characters."""
+    reason = " ".join(str(reason).replace(",", ";").split())[:500]
+    return f"{scene_id},{im_id},{obj_id},{reason},{time_s:.4f}\n"
+
+
+def canonical_params(params: dict) -> str:
+    """Parameters as one line of canonical JSON (sorted keys, ASCII).
+
+    Every structural comma is followed by a space and a comma closing a
+    string is written ``\\u002c``, so no CSV cell of the line starts with a
+    quote and a CSV reader never runs on into the next line.
+    """
+    text = json.dumps(params, sort_keys=True, ensure_ascii=True, separators=(", ", ": "), default=repr)
+    return text.replace(',"', '\\u002c"')
+
+
+def open_append(path, header: list[str], meta: dict):
+    """The results (or failures) file at ``path`` opened for appending rows, its ``#`` lines (``meta``,
+    ``format`` first) and ``header`` written when it is new; a half line a crashed run left is closed,
+    so it is skipped on read."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    new = not path.is_file() or path.stat().st_size == 0
+    fh = open(path, "a+", newline="", encoding="utf-8")
+    if not new:
+        fh.seek(0, 2)
+        fh.seek(fh.tell() - 1)
+        if fh.read(1) != "\n":
+            append_durably(fh, "\n")
+    else:
+        append_durably(fh, format_header(meta) + ",".join(header) + "\n")
+    return fh
+
+
+def _complete(row: list[str], header: list[str]) -> bool:
+    if len(row) != len(header):
+        return False
+    try:
+        int(row[0]), int(row[1]), int(row[2])
+        float(row[-1])
+        if header == RESULTS_HEADER:
+            float(row[3])
+            return len([float(v) for v in row[4].split()]) == 9 and len([float(v) for v in row[5].split()]) == 3
+    except ValueError:
+        return False
+    return True
+
+
+def _run_rows(path: Path, header: list[str]):
+    """The ``#`` metadata and the cells of the complete rows of a run's file (checked header and version)."""
+    meta: dict[str, str] = {}
+    rows = []
+    if not path.is_file() or path.stat().st_size == 0:
+        return meta, rows
+    lines = decode_text(path.read_bytes(), path).splitlines()
+    meta, n_meta = read_header(lines)
+    check_format(meta.get("format"), _FORMAT_NAME, path=path, what="a taskpose results file")
+    seen_header = False
+    for row, line in enumerate(lines[n_meta:], n_meta + 1):
+        if not seen_header and line.startswith("#"):
+            continue
+        cells = csv_cells(line, path, row)
+        if not seen_header:
+            if [c.strip() for c in cells] != header:
+                raise InputError(f"expected the header {','.join(header)}, got {line[:200]}", path=path, row=row)
+            seen_header = True
+        elif _complete(cells, header):
+            rows.append(cells)
+        # else: a half-written last line of a crashed run; ignored, so the target is redone
+    return meta, rows
+
+
+def read_run_file(path, header: list[str]) -> tuple[dict, set]:
+    """The ``#`` metadata and the (scene_id, im_id, obj_id) keys of the complete rows of a results
+    (``header`` ``RESULTS_HEADER``) or failures (``FAILURES_HEADER``) file; empty when it is absent."""
+    meta, rows = _run_rows(Path(path), header)
+    return meta, {(int(c[0]), int(c[1]), int(c[2])) for c in rows}
+
+
+def read_meta(out_csv) -> dict:
+    """The ``#`` metadata of a results CSV (empty for a file written before it existed, or none)."""
+    return read_run_file(out_csv, RESULTS_HEADER)[0]
+
+
+def read_done(out_csv) -> set:
+    """(scene_id, im_id, obj_id) of the targets with a result or a recorded failure."""
+    return read_run_file(out_csv, RESULTS_HEADER)[1] | read_run_file(failures_path(out_csv), FAILURES_HEADER)[1]
+
+
+def read_failures(path) -> list[dict]:
+    """The complete rows of a failures sidecar as dicts (``FAILURES_HEADER`` keys, strings); [] when absent."""
+    return [dict(zip(FAILURES_HEADER, cells)) for cells in _run_rows(Path(path), FAILURES_HEADER)[1]]
