@@ -28,10 +28,11 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .formats import check_format, header_entry
 
-__all__ = ["header_entry", "MAX_FIELD_CHARS", "MAX_JSON_DEPTH", "MAX_IMAGE_PIXELS", "decode_text", "read_text", "csv_cells",
+__all__ = ["MAX_FIELD_CHARS", "MAX_JSON_DEPTH", "MAX_IMAGE_PIXELS", "decode_text", "read_text", "csv_cells",
            "parse_json", "read_json", "check_name", "confined", "image_size", "json_int", "json_number",
-           "json_numbers", "read_npz", "MIN_NPZ_BYTES"]
+           "json_numbers", "read_npz", "MIN_NPZ_BYTES", "read_attempt_log", "ascii_header_lines"]
 
 MAX_FIELD_CHARS = 65_536
 MAX_JSON_DEPTH = 64
@@ -44,18 +45,6 @@ _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 # ------------------------------------------------------------------ text and CSV
-def header_entry(line: str):
-    """``(key, value)`` of a ``# key: value`` metadata line of taskpose's CSV files, else None.
-
-    Every such file (sample logs, results, execution logs, executed truth, validations)
-    starts with these lines; one parser reads them all.
-    """
-    if not line.startswith("#"):
-        return None
-    key, sep, value = line[1:].partition(":")
-    return (key.strip(), value.strip()) if sep else None
-
-
 def read_attempt_log(path, columns: tuple, fmt: str, what: str):
     """The header and the complete rows of an append-only attempt log (``execute``'s, ``validate``'s
     off-axis one): ``# key: value`` lines, a header row equal to ``columns``, rows of that many cells.
@@ -71,7 +60,7 @@ def read_attempt_log(path, columns: tuple, fmt: str, what: str):
     Raises
     ------
     InputError : naming the file and the line, when the header or a row's cell count is wrong, or
-        the ``format`` line is not ``fmt``
+        the ``format`` line is not ``fmt`` (``"name version"``; ``formats.check_format``)
     """
     path = Path(path)
     data = path.read_bytes()
@@ -92,9 +81,37 @@ def read_attempt_log(path, columns: tuple, fmt: str, what: str):
         if len(cells) != len(columns):
             raise InputError(f"expected {len(columns)} cells, got {len(cells)}", path=path, row=number)
         records.append((number, dict(zip(columns, cells))))
-    if meta.get("format") != fmt:
-        raise InputError(f"not a taskpose {what} (format {meta.get('format')!r})", path=path, field="format")
+    name, version = fmt.rsplit(" ", 1)
+    check_format(meta.get("format"), name, path=path, what=f"a taskpose {what}", versions=(int(version),),
+                 required=True)
     return meta, records, end
+
+
+def ascii_header_lines(fh, path, what: str, end: str, max_bytes: int, first: int = 1):
+    """The lines of the ASCII header of a binary file (PLY, PCD) as (line number, text), up to the
+    caller's end line; InputError when the file ends before ``end``, the header passes ``max_bytes``
+    or a line is not ASCII.
+
+    Parameters
+    ----------
+    fh : the file, opened in binary mode at the first line to read
+    what : the format, for the errors ("PLY"); end : what ends the header ("'end_header'")
+    max_bytes : bound on the header's length (a line is read at most this long)
+    first : the line number of the first line read
+    """
+    number = first - 1
+    while True:
+        line = fh.readline(max_bytes)
+        number += 1
+        if not line:
+            raise InputError(f"{what} header has no {end}", path=path)
+        if fh.tell() > max_bytes:
+            raise InputError(f"{what} header is longer than {max_bytes} bytes", path=path)
+        try:
+            text = line.decode("ascii")
+        except UnicodeDecodeError:
+            raise InputError(f"{what} header is not ASCII text", path=path, row=number) from None
+        yield number, text
 
 
 def decode_text(data: bytes, path) -> str:

@@ -24,12 +24,16 @@ import numpy as np
 
 from .errors import InputError
 from .files import atomic_write
+from .formats import check_format, format_header, header_entry
 from .inputs import csv_cells, read_text
 
 __all__ = ["POSE_COLUMNS", "Samples", "read_samples", "write_samples", "format_samples", "read_poses"]
 
 POSE_COLUMNS = ("tx", "ty", "tz", "rx", "ry", "rz")
 LABEL_COLUMN = "y"
+#: The ``format`` a sample file may name: the sample log's (``sampling.log``), whose valid rows are
+#: the samples; a file naming none (a plain CSV, the whitespace format) is version 1.
+SAMPLE_FORMAT = "taskpose-sample-log"
 
 
 @dataclass(frozen=True)
@@ -80,10 +84,9 @@ def _split_meta(lines):
             continue
         if not s.startswith("#"):
             break
-        body = s[1:].strip()
-        if ":" in body:
-            key, value = body.split(":", 1)
-            meta[key.strip()] = value.strip()
+        entry = header_entry(s)
+        if entry:
+            meta[entry[0]] = entry[1]
     else:
         start = len(lines)
     return meta, start
@@ -103,6 +106,7 @@ def read_samples(path) -> Samples:
     path = Path(path)
     lines = read_text(path, "sample file").splitlines()
     meta, start = _split_meta(lines)
+    check_format(meta.get("format"), SAMPLE_FORMAT, path=path, what="a sample file")
     first = next((ln for ln in lines[start:] if ln.strip() and not ln.strip().startswith("#")), None)
     if first is None:
         raise InputError("no samples in file", path=path)
@@ -172,8 +176,7 @@ def _read_plain(path, lines, start, meta):
 def format_samples(samples: Samples) -> str:
     """The CSV text of ``samples`` (floats written to round-trip exactly)."""
     out = io.StringIO()
-    for key, value in samples.meta.items():
-        out.write(f"# {key}: {value}\n")
+    out.write(format_header(samples.meta))
     names = list(samples.extra)
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(list(POSE_COLUMNS) + [LABEL_COLUMN] + names)

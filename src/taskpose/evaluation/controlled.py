@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..inputs import header_entry
+from ..formats import read_header
 from ..sampling.validate import clopper_pearson, goal_verdict
 from ..tasks import AXES
 from .figures import read_controlled
@@ -22,15 +22,9 @@ __all__ = ["agreement", "controlled_experiments", "file_sampling_sha256"]
 
 
 def file_sampling_sha256(path) -> str | None:
-    """The ``# sampling_sha256:`` header value of a controlled-experiment CSV, or None."""
+    """The ``# sampling_sha256:`` header value of a controlled-experiment (or off-axis) CSV, or None."""
     with open(path, newline="") as fh:
-        for line in fh:
-            if not line.startswith("#"):
-                break
-            entry = header_entry(line)
-            if entry and entry[0] == "sampling_sha256":
-                return entry[1]
-    return None
+        return read_header(fh)[0].get("sampling_sha256")
 
 
 def _other_version(path, task) -> bool:

@@ -46,7 +46,7 @@ import numpy as np
 from .. import __version__
 from ..errors import InputError
 from ..files import append_durably, atomic_write, exclusive_lock, sha256_file
-from ..inputs import header_entry
+from ..formats import format_header
 from ..parallel import item_seed, make_executor, progress_bar
 from ..tasks import AXES
 from . import metrics
@@ -398,9 +398,7 @@ def _open_log(log_path: Path, meta: dict, tasks: dict, setup: str, options: tupl
         meta[f"T_marker_grasp.{name}"] = " ".join(repr(float(v)) for v in T.ravel())
         meta[f"cell.{name}"] = f"{cell_name} {version}"
     with atomic_write(log_path) as fh:
-        for key, value in meta.items():
-            fh.write(f"# {key}: {value}\n")
-        fh.write(",".join(LOG_COLUMNS) + "\n")
+        fh.write(format_header(meta) + ",".join(LOG_COLUMNS) + "\n")
     return meta, [], {name: tuple(float(v) for v in meta[f"T_marker_grasp.{name}"].split()) for name in tasks}
 
 

@@ -33,6 +33,7 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..files import atomic_write, sha256_file
+from ..formats import check_format
 from ..inputs import confined, read_json
 
 __all__ = ["MANIFEST_NAME", "MANIFEST_FORMAT", "new_run", "begin", "finish", "check"]
@@ -110,8 +111,10 @@ def check(folder, summary: dict, summary_name: str = "summary.json") -> list[str
         return [f"this folder was written before taskpose wrote manifests: its files are not checked as one set "
                 f"(an interrupted run would go unnoticed); {again} to check them"]
     doc = read_json(path, "manifest")
-    if not isinstance(doc, dict) or doc.get("format") != MANIFEST_FORMAT:
+    if not isinstance(doc, dict):
         raise InputError(f"not a taskpose manifest (expected format {MANIFEST_FORMAT!r})", path=path)
+    check_format(doc.get("format"), MANIFEST_FORMAT.split()[0], path=path, what="a taskpose manifest",
+                 required=True, json=True)
     mrun, files = doc.get("run"), doc.get("files")
     if not isinstance(mrun, str) or not isinstance(files, dict) or not isinstance(doc.get("complete"), bool):
         raise InputError("expected 'run' (a string), 'complete' (true or false) and 'files' (an object)", path=path)

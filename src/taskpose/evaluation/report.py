@@ -19,6 +19,7 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..files import atomic_write
+from ..formats import check_format
 from ..inputs import parse_json, read_text
 from . import tables
 
@@ -438,8 +439,13 @@ def render_report(folder, title=None) -> str:
     if not path.is_file():
         raise InputError("no summary.json: run `taskpose evaluate` into this folder first", path=folder)
     doc = parse_json(read_text(path, "summary"), path)
-    if not isinstance(doc, dict) or doc.get("format") != "taskpose-evaluation":
+    if not isinstance(doc, dict):
         raise InputError("not a taskpose evaluation summary", path=path)
+    fmt = doc.get("format")
+    if isinstance(fmt, str) and len(fmt.split()) == 1 and "version" in doc:  # the summary keeps its version apart
+        fmt = f"{fmt} {doc['version']}"
+    check_format(fmt, "taskpose-evaluation", path=path, what="a taskpose evaluation summary", required=True,
+                 json=True)
     set_notes = manifest.check(folder, doc)
     defects = []
     if (folder / "defects.csv").is_file():

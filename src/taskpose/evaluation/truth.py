@@ -37,7 +37,8 @@ from scipy import stats
 
 from ..errors import InputError
 from ..files import atomic_write, sha256_file
-from ..inputs import header_entry, read_json
+from ..formats import check_format, format_header, read_header
+from ..inputs import read_json
 from ..tasks import AXES
 from .scoring import SETTINGS, bootstrap_ci
 
@@ -100,14 +101,8 @@ def write_executed(path, rows, meta) -> None:
         successes / trials (NaN or None when trials is 0: every attempt invalid), an
         ``assumed`` or ``missing`` row with trials or a rate other than 0
     """
-    lines = [f"# format: {EXECUTED_FORMAT}"]
-    for key, value in (meta or {}).items():
-        key, value = str(key).strip(), str(value)
-        if key == "format":
-            continue
-        if not key or ":" in key or "\n" in key or "\r" in key or "\n" in value or "\r" in value:
-            raise ValueError(f"metadata {key!r}: {value!r} cannot be a '# key: value' line")
-        lines.append(f"# {key}: {value}")
+    head = format_header({"format": EXECUTED_FORMAT,
+                          **{k: v for k, v in (meta or {}).items() if str(k).strip() != "format"}})
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(EXECUTED_COLUMNS)
@@ -117,7 +112,7 @@ def write_executed(path, rows, meta) -> None:
             raise ValueError(f"row {i}: field '{problem[0]}': {problem[1]}")
         w.writerow([_cell(c, r.get(c)) for c in EXECUTED_COLUMNS])
     with atomic_write(path, newline="") as fh:
-        fh.write("\n".join(lines) + "\n" + buf.getvalue())
+        fh.write(head + buf.getvalue())
 
 
 def check_execution_set(executed_path) -> None:
@@ -154,15 +149,9 @@ def check_execution_set(executed_path) -> None:
 
 def read_executed_meta(path) -> dict:
     """The ``# key: value`` header of an ``executed.csv`` as a dict of strings (unknown keys kept)."""
-    meta = {}
     try:
         with open(path, newline="", encoding="utf-8") as fh:
-            for line in fh:
-                if not line.startswith("#"):
-                    break
-                entry = header_entry(line)
-                if entry:
-                    meta[entry[0]] = entry[1]
+            meta = read_header(fh)[0]
     except FileNotFoundError:
         raise InputError("executed file not found", path=path) from None
     except UnicodeDecodeError as exc:
@@ -230,20 +219,19 @@ def read_executed(path) -> list[dict]:
     Raises
     ------
     InputError : naming the file, the line (1-based, as an editor counts) and the field: no
-        format line or another format, a header without the columns, a duplicated key, a cell
+        format line, another format or another version of it, a header without the columns, a duplicated key, a cell
         that is not a number, an ``executed`` value that is none of ``EXECUTED_STATUSES``,
         counts or a rate that do not agree
     """
     meta = read_executed_meta(path)
-    if meta.get("format") != EXECUTED_FORMAT:
-        raise InputError(f"not an executed file: expected '# format: {EXECUTED_FORMAT}', got "
-                         f"{meta.get('format')!r}", path=path, row=1, field="format")
+    check_format(meta.get("format"), EXECUTED_FORMAT.split()[0], path=path, what="an executed file", row=1,
+                 required=True)
     with open(path, newline="", encoding="utf-8") as fh:
         try:
             lines = fh.readlines()
         except UnicodeDecodeError as exc:
             raise InputError(f"not a UTF-8 text file ({exc.reason} at byte {exc.start})", path=path) from None
-    n_meta = next((i for i, line in enumerate(lines) if not line.startswith("#")), len(lines))
+    n_meta = read_header(lines)[1]
     reader = csv.reader(lines[n_meta:])
     header = next(reader, None)
     if header is None:

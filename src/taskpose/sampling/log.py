@@ -38,10 +38,12 @@ import numpy as np
 from .. import __version__
 from ..errors import InputError
 from ..files import append_durably, atomic_write, exclusive_lock
-from ..inputs import decode_text, header_entry
+from ..formats import check_format, format_header, header_entry
+from ..inputs import decode_text
 from .procedure import Attempt
 
-__all__ = ["LOG_FORMAT", "COLUMNS", "SampleLog", "LogContents", "read_log", "open_log", "run_metadata"]
+__all__ = ["LOG_FORMAT", "COLUMNS", "SampleLog", "LogContents", "read_log", "write_log", "open_log",
+           "run_metadata"]
 
 LOG_FORMAT = "taskpose-sample-log 1"
 COLUMNS = ("tx", "ty", "tz", "rx", "ry", "rz", "y", "attempt", "seed", "status", "reason",
@@ -180,7 +182,20 @@ def read_log(path) -> LogContents:
         attempts.append(parse_row(line, path=path, row=number, columns=columns))
     if not header_seen:
         raise InputError("no header line: not a sample log", path=path)
+    check_format(meta.get("format"), LOG_FORMAT.split()[0], path=path, what="a sample log")
     return LogContents(meta=meta, attempts=attempts, complete_bytes=end, torn=torn, legacy=columns == LEGACY_COLUMNS)
+
+
+def write_log(path, meta: dict, attempts) -> None:
+    """Write a whole log at once, atomically: the ``meta`` lines (``run_metadata``), the header, ``attempts``.
+
+    A finished run's attempts (``taskpose validate``'s ``attempts.csv``), or the header a new
+    log starts with; ``read_log`` reads it back.
+    """
+    with atomic_write(path) as fh:
+        fh.write(format_header(meta) + ",".join(COLUMNS) + "\n")
+        for a in attempts:
+            fh.write(format_row(a))
 
 
 class SampleLog:
@@ -258,10 +273,7 @@ def _open_locked(path: Path, meta: dict, resume: bool, lock: contextlib.ExitStac
     if path.exists() and not resume:
         raise InputError("exists; give --resume to continue this log, or another output path", path=path)
     if not path.exists():
-        with atomic_write(path) as fh:
-            for key, value in meta.items():
-                fh.write(f"# {key}: {value}\n")
-            fh.write(",".join(COLUMNS) + "\n")
+        write_log(path, meta, [])
         return SampleLog(path, meta, [], lock)
     contents = read_log(path)
     if contents.legacy:

@@ -53,7 +53,8 @@ import numpy as np
 from .. import __version__
 from ..errors import InputError
 from ..files import append_durably, atomic_write, exclusive_lock
-from ..inputs import decode_text, header_entry
+from ..formats import check_format, format_header, read_header
+from ..inputs import decode_text
 from ..parallel import item_seed, make_executor, progress_bar
 from ..tasks import AXES, Task, load_task
 
@@ -255,9 +256,7 @@ def _open_log(path: Path, meta: dict, teach_fn):
     T = teach_fn()
     meta = {**meta, "T_marker_grasp": " ".join(repr(float(v)) for v in T.ravel())}
     with atomic_write(path) as fh:
-        for key, value in meta.items():
-            fh.write(f"# {key}: {value}\n")
-        fh.write(",".join(LOG_COLUMNS) + "\n")
+        fh.write(format_header(meta) + ",".join(LOG_COLUMNS) + "\n")
     return meta, [], T
 
 
@@ -566,12 +565,7 @@ _FLOAT = ("tx", "ty", "tz", "rx", "ry", "rz", "rate", "ci_low", "ci_high", "p_mo
 
 def write_offaxis_csv(path, rows, meta) -> Path:
     """Write ``offaxis.csv`` atomically: ``# format: taskpose-offaxis 1``, the ``meta`` lines, one row per point."""
-    lines = [f"# format: {OFFAXIS_FORMAT}"]
-    for key, value in meta.items():
-        key, value = str(key).strip(), str(value)
-        if not key or ":" in key or any(c in key + value for c in "\r\n"):
-            raise ValueError(f"metadata {key!r}: {value!r} cannot be a '# key: value' line")
-        lines.append(f"# {key}: {value}")
+    head = format_header({"format": OFFAXIS_FORMAT, **{k: v for k, v in meta.items() if str(k).strip() != "format"}})
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(POINT_COLUMNS)
@@ -580,7 +574,7 @@ def write_offaxis_csv(path, rows, meta) -> Path:
                     (repr(float(r[c])) if c in _FLOAT else str(r[c])) for c in POINT_COLUMNS])
     path = Path(path)
     with atomic_write(path, newline="") as fh:
-        fh.write("\n".join(lines) + "\n" + buf.getvalue())
+        fh.write(head + buf.getvalue())
     return path
 
 
@@ -604,18 +598,9 @@ def read_offaxis(path) -> tuple[list[dict], dict]:
     if not path.is_file():
         raise InputError("off-axis file not found", path=path)
     lines = decode_text(path.read_bytes(), path).splitlines()
-    meta = {}
-    n_meta = 0
-    for line in lines:
-        if not line.startswith("#"):
-            break
-        entry = header_entry(line)
-        if entry:
-            meta[entry[0]] = entry[1]
-        n_meta += 1
-    if meta.get("format") != OFFAXIS_FORMAT:
-        raise InputError(f"not an off-axis file: expected '# format: {OFFAXIS_FORMAT}', got {meta.get('format')!r}",
-                         path=path, row=1, field="format")
+    meta, n_meta = read_header(lines)
+    check_format(meta.get("format"), OFFAXIS_FORMAT.split()[0], path=path, what="an off-axis file", row=1,
+                 required=True)
     reader = csv.reader(lines[n_meta:])
     header = next(reader, None)
     if header is None or [c.strip() for c in header][:len(POINT_COLUMNS)] != list(POINT_COLUMNS):
