@@ -19,7 +19,6 @@ they can be drawn from any thread or process.
 """
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
 import numpy as np
@@ -54,9 +53,16 @@ def save_figure(fig: Figure, stem) -> list[Path]:
     return out
 
 
-def _grid(n, ncols):
+def _panels(n, ncols, width, height):
+    """A figure of ``n`` panels in rows of ``ncols``, each ``width`` x ``height`` inches; the grid's
+    spare panels hidden. Returns (figure, the n axes)."""
     ncols = max(1, min(ncols, n))
-    return (n + ncols - 1) // ncols, ncols
+    nr = (n + ncols - 1) // ncols
+    fig = Figure(figsize=(width * ncols, height * nr), layout="constrained")
+    axes = fig.subplots(nr, ncols, squeeze=False).ravel()
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    return fig, axes[:n]
 
 
 def fig_adc_vs_gp(rows, task, stem, methods=None, ncols=3):
@@ -77,9 +83,7 @@ def fig_adc_vs_gp(rows, task, stem, methods=None, ncols=3):
     methods = methods or list(dict.fromkeys(r["method"] for r in rows if r["task"] == task))
     if not methods:
         raise ValueError(f"no scored rows for task {task!r}")
-    nr, nc = _grid(len(methods), ncols)
-    fig = Figure(figsize=(4.2 * nc, 2.8 * nr), layout="constrained")
-    axes = fig.subplots(nr, nc, squeeze=False).ravel()
+    fig, axes = _panels(len(methods), ncols, 4.2, 2.8)
     for ax, method in zip(axes, methods):
         mine = sorted((r for r in sel if r["method"] == method), key=lambda r: r["adc_m"])
         x = np.arange(len(mine))
@@ -93,8 +97,6 @@ def fig_adc_vs_gp(rows, task, stem, methods=None, ncols=3):
         ax2.set_ylabel("success probability", color=P_COLOR)
         if not mine:
             ax.text(0.5, 0.5, "no estimates", transform=ax.transAxes, ha="center", va="center")
-    for ax in axes[len(methods):]:
-        ax.set_visible(False)
     fig.suptitle(f"ADC (green) and success probability (red), {task}")
     return save_figure(fig, stem)
 
@@ -169,9 +171,7 @@ def fig_succ_adc_xyplot(series_by_task, stem, ncols=2):
     if not series_by_task:
         raise ValueError("no series to draw")
     names = list(series_by_task)
-    nr, nc = _grid(len(names), ncols)
-    fig = Figure(figsize=(4.2 * nc, 3.2 * nr), layout="constrained")
-    axes = fig.subplots(nr, nc, squeeze=False).ravel()
+    fig, axes = _panels(len(names), ncols, 4.2, 3.2)
     for ax, name in zip(axes, names):
         for label, adc, p in series_by_task[name]:
             if label == "controlled":  # the single-axis sweeps: background for the images' points
@@ -184,32 +184,27 @@ def fig_succ_adc_xyplot(series_by_task, stem, ncols=2):
         ax.set_ylabel("success probability")
         ax.set_title(str(name))
         ax.legend(fontsize=7)
-    for ax in axes[len(names):]:
-        ax.set_visible(False)
     return save_figure(fig, stem)
 
 
 def read_controlled(path):
     """A controlled per-axis experiment as {axis: (values (n,), success rate (n,), trials (n,))}.
 
-    CSV (``taskpose validate``'s ``validation.csv``, or its folder) with ``#``
+    CSV (``taskpose validate``'s ``validation.csv``, or its folder; read by
+    ``sampling.validation_file.read_validation_csv``) with ``#``
     comment lines and a header holding ``axis`` (tx ... rz or
     0-5) and ``value`` (m or rad), and either ``rate`` (or ``p``), or
     ``successes`` and ``trials``, or ``y`` (one row per trial, 0/1).
     """
+    from ..sampling.validation_file import read_validation_csv
+
     path = Path(path)
     if path.is_dir():  # the output folder of `taskpose validate`
         path = path / "validation.csv"
-    if not path.is_file():
-        raise InputError("controlled experiment file not found", path=path)
-    with open(path, newline="") as fh:
-        lines = [line for line in fh if line.strip() and not line.lstrip().startswith("#")]
-    reader = csv.DictReader(lines)
-    cols = set(reader.fieldnames or [])
-    if not {"axis", "value"} <= cols:
-        raise InputError(f"expected columns axis and value, got {sorted(cols)}", path=path)
+    _, columns, records = read_validation_csv(path)
+    cols = set(columns)
     acc = {}
-    for i, rec in enumerate(reader, 2):
+    for i, rec in records:
         axis = rec["axis"].strip()
         if axis.isdigit() and int(axis) < 6:
             axis = AXES[int(axis)]
@@ -309,9 +304,7 @@ def fig_calibration(calibration, stem, ncols=3):
     if not calibration:
         raise ValueError("no calibration bins to draw")
     names = list(calibration)
-    nr, nc = _grid(len(names), ncols)
-    fig = Figure(figsize=(3.4 * nc, 3.3 * nr), layout="constrained")
-    axes = fig.subplots(nr, nc, squeeze=False).ravel()
+    fig, axes = _panels(len(names), ncols, 3.4, 3.3)
     for ax, name in zip(axes, names):
         bins = [b for b in calibration[name] if b.get("count")]
         x = np.array([_num(b["mean_p"]) for b in bins])
@@ -330,8 +323,6 @@ def fig_calibration(calibration, stem, ncols=3):
         ax.set_xlabel("mean p in the bin")
         ax.set_ylabel("executed success rate")
         ax.set_title(_label(name))
-    for ax in axes[len(names):]:
-        ax.set_visible(False)
     fig.suptitle("Calibration: what the robot achieved against P(X=1 | θ̂) (numbers: estimates per bin)")
     return save_figure(fig, stem)
 
@@ -352,9 +343,7 @@ def fig_truth_vs_p(aggregates, stem, ncols=3, band=0.05):
     if not rows:
         raise ValueError("no method with both an average p and an executed rate")
     names = sorted({a["task"] for a in rows})
-    nr, nc = _grid(len(names), ncols)
-    fig = Figure(figsize=(3.8 * nc, 3.6 * nr), layout="constrained")
-    axes = fig.subplots(nr, nc, squeeze=False).ravel()
+    fig, axes = _panels(len(names), ncols, 3.8, 3.6)
     for ax, name in zip(axes, names):
         ax.fill_between([0, 1], [-band, 1 - band], [band, 1 + band], color="0.92", zorder=0)
         ax.plot([0, 1], [0, 1], "--", color="0.6", lw=1)
@@ -371,7 +360,5 @@ def fig_truth_vs_p(aggregates, stem, ncols=3, band=0.05):
         ax.set_ylabel("executed success rate")
         ax.set_title(_label(name))
         ax.legend(fontsize=7, loc="upper left")
-    for ax in axes[len(names):]:
-        ax.set_visible(False)
     fig.suptitle(f"Average p against what the robot achieved (grey: |gap| <= {band:g})")
     return save_figure(fig, stem)

@@ -20,8 +20,9 @@ from ..errors import InputError
 from ..files import atomic_write
 from ..parallel import make_executor
 from ..tasks import AXES, Task, load_task
-from .log import COLUMNS, format_row, run_metadata
+from .log import run_metadata, write_log
 from .runner import Job, _cached_setup, _options_tuple, run_jobs, teach
+from .validation_file import write_validation_csv
 
 __all__ = ["GOAL_MAE", "GOAL_INSIDE", "clopper_pearson", "goal_verdict", "axis_grid", "ValidationResult", "validate",
            "write_validation", "plot_validation"]
@@ -215,10 +216,6 @@ def _effective_samples(model, thetas) -> np.ndarray:
     return np.full(len(thetas), np.nan)
 
 
-ROW_FIELDS = ("axis", "value", "trials", "successes", "rate", "ci_low", "ci_high", "p_model", "inside", "invalid",
-              "ess")
-
-
 def write_validation(result: ValidationResult, out_dir, task: Task, model=None, *, setup_name="", setup_version="",
                      seed: int = 0) -> dict:
     """Write ``validation.csv``, ``summary.json``, ``attempts.csv`` and the figure (PNG, PDF) into ``out_dir``.
@@ -231,21 +228,13 @@ def write_validation(result: ValidationResult, out_dir, task: Task, model=None, 
     out.mkdir(parents=True, exist_ok=True)
     paths = {"csv": out / "validation.csv", "summary": out / "summary.json", "attempts": out / "attempts.csv",
              "png": out / "validation.png", "pdf": out / "validation.pdf"}
-    with atomic_write(paths["csv"]) as fh:
-        fh.write(f"# task: {task.name}\n# task_sha256: {task.sha256}\n# sampling_sha256: {task.sampling_sha256}\n")
-        fh.write(",".join(ROW_FIELDS) + "\n")
-        for r in result.rows:
-            fh.write(",".join(repr(r[f]) if isinstance(r[f], float) else str(r[f]) for f in ROW_FIELDS) + "\n")
+    write_validation_csv(paths["csv"], result.rows, task)
     with atomic_write(paths["summary"]) as fh:
         json.dump({"task": task.name, "summary": result.summary, "goal": result.goal}, fh, indent=2)
         fh.write("\n")
-    meta = run_metadata(task, setup_name, setup_version, seed, result.T_marker_grasp)
-    with atomic_write(paths["attempts"]) as fh:  # a finished run: one atomic write, same format as a log
-        for key, value in meta.items():
-            fh.write(f"# {key}: {value}\n")
-        fh.write(",".join(COLUMNS) + "\n")
-        for a in result.attempts:
-            fh.write(format_row(a))
+    # a finished run: one atomic write, in the format of a sample log
+    write_log(paths["attempts"], run_metadata(task, setup_name, setup_version, seed, result.T_marker_grasp),
+              result.attempts)
     plot_validation(result, task, model, paths["png"], paths["pdf"])
     return paths
 
