@@ -16,6 +16,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..files import atomic_write
+from ..inputs import ascii_header_lines
 
 __all__ = ["PcdData", "read_pcd", "write_pcd"]
 
@@ -53,16 +54,8 @@ _MAX_VALUES = 1024  # values per point (sum of COUNT); PCL's clouds carry a few 
 
 def _header(fh, path):
     head: dict[str, list[str]] = {}
-    while True:
-        line = fh.readline(_MAX_HEADER_BYTES)
-        if not line:
-            raise InputError("PCD header has no DATA line", path=path)
-        if fh.tell() > _MAX_HEADER_BYTES:
-            raise InputError(f"PCD header is longer than {_MAX_HEADER_BYTES} bytes", path=path)
-        try:
-            text = line.decode("ascii").strip()
-        except UnicodeDecodeError:
-            raise InputError("PCD header is not ASCII text", path=path) from None
+    for _, text in ascii_header_lines(fh, path, "PCD", "DATA line", _MAX_HEADER_BYTES):
+        text = text.strip()
         if not text or text.startswith("#"):
             continue
         key, *vals = text.split()

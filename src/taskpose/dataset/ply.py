@@ -15,6 +15,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..files import atomic_write
+from ..inputs import ascii_header_lines
 
 __all__ = ["PlyData", "read_ply", "write_ply"]
 
@@ -56,17 +57,8 @@ def _parse_header(fh, path):
     fmt = None
     elements: list[list] = []
     n_lines = 1
-    while True:
-        line = fh.readline(_MAX_HEADER_BYTES)
-        n_lines += 1
-        if not line:
-            raise InputError("PLY header has no 'end_header'", path=path)
-        if fh.tell() > _MAX_HEADER_BYTES:
-            raise InputError(f"PLY header is longer than {_MAX_HEADER_BYTES} bytes", path=path)
-        try:
-            words = line.decode("ascii").split()
-        except UnicodeDecodeError:
-            raise InputError("PLY header is not ASCII text", path=path, row=n_lines) from None
+    for n_lines, text in ascii_header_lines(fh, path, "PLY", "'end_header'", _MAX_HEADER_BYTES, first=2):
+        words = text.split()
         if not words or words[0] in ("comment", "obj_info"):
             continue
         if words[0] == "end_header":
