@@ -290,6 +290,16 @@ def _num(x) -> float:
     return float("nan") if x is None else float(x)
 
 
+def _rate_square(ax, xlabel, name) -> None:
+    """A panel of p (x) against the executed success rate (y), both in [0, 1] at the same scale."""
+    ax.set_xlim(-0.03, 1.03)
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_aspect("equal")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("executed success rate")
+    ax.set_title(_label(name))
+
+
 def fig_calibration(calibration, stem, ncols=3):
     """Reliability diagram: mean executed success rate against mean p per bin of p.
 
@@ -317,12 +327,7 @@ def fig_calibration(calibration, stem, ncols=3):
                 ax.annotate(str(ni), (xi, yi), textcoords="offset points", xytext=(5, 4), fontsize=7)
         else:
             ax.text(0.5, 0.5, "no executed estimates", transform=ax.transAxes, ha="center", va="center")
-        ax.set_xlim(-0.03, 1.03)
-        ax.set_ylim(-0.03, 1.03)
-        ax.set_aspect("equal")
-        ax.set_xlabel("mean p in the bin")
-        ax.set_ylabel("executed success rate")
-        ax.set_title(_label(name))
+        _rate_square(ax, "mean p in the bin", name)
     fig.suptitle("Calibration: what the robot achieved against P(X=1 | θ̂) (numbers: estimates per bin)")
     return save_figure(fig, stem)
 
@@ -353,12 +358,7 @@ def fig_truth_vs_p(aggregates, stem, ncols=3, band=0.05):
             xerr = np.nan_to_num([[x - _num(a["avg_p_lo"])], [_num(a["avg_p_hi"]) - x]]).clip(0)
             yerr = np.nan_to_num([[y - _num(a["executed_rate_lo"])], [_num(a["executed_rate_hi"]) - y]]).clip(0)
             ax.errorbar(x, y, xerr=xerr, yerr=yerr, fmt="o", ms=5, capsize=3, label=_label(a["method"]))
-        ax.set_xlim(-0.03, 1.03)
-        ax.set_ylim(-0.03, 1.03)
-        ax.set_aspect("equal")
-        ax.set_xlabel("average p")
-        ax.set_ylabel("executed success rate")
-        ax.set_title(_label(name))
+        _rate_square(ax, "average p", name)
         ax.legend(fontsize=7, loc="upper left")
     fig.suptitle(f"Average p against what the robot achieved (grey: |gap| <= {band:g})")
     return save_figure(fig, stem)
