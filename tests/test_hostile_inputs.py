@@ -453,7 +453,8 @@ def test_a_latin1_failures_sidecar_is_an_input_error(tmp_path):
     from taskpose.evaluation.benchmark import estimator_failures
 
     (tmp_path / "m.csv").write_text("scene_id,im_id,obj_id,score,R,t,time\n")
-    (tmp_path / "m.failures.csv").write_bytes("scene_id,im_id,obj_id,reason,time\n1,0,1,caf\xe9,0.1\n".encode("latin-1"))
+    (tmp_path / "m.failures.csv").write_bytes(
+        "scene_id,im_id,obj_id,reason,time\n1,0,1,caf\xe9,0.1\n".encode("latin-1"))
     with pytest.raises(InputError, match="not UTF-8 text: byte 0xe9 at line 2"):
         estimator_failures(tmp_path / "m.csv")
     (tmp_path / "m.failures.csv").write_text("scene_id,im_id,obj_id,reason,time\n1,0,1," + "x" * 70000 + ",0.1\n")
