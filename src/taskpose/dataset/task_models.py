@@ -21,6 +21,7 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..files import atomic_write
+from ..formats import check_format
 from ..inputs import check_name, confined, read_json
 
 __all__ = ["INDEX_NAME", "INDEX_FORMAT", "build_index", "write_index", "read_index", "index_file"]
@@ -83,8 +84,10 @@ def read_index(folder) -> dict | None:
     if not path.is_file():
         return None
     doc = read_json(path, "task model index")
-    if not isinstance(doc, dict) or doc.get("format") != INDEX_FORMAT:
+    if not isinstance(doc, dict):
         raise InputError(f"not a task model index (expected format {INDEX_FORMAT!r})", path=path, field="format")
+    check_format(doc.get("format"), INDEX_FORMAT.split()[0], path=path, what="a task model index", required=True,
+                 json=True)
     tasks = doc.get("tasks")
     if not isinstance(tasks, dict):
         raise InputError("expected an object of tasks", path=path, field="tasks")
