@@ -8,7 +8,8 @@ import pytest
 from taskpose.cli import main
 from taskpose.dataset import load_dataset
 from taskpose.estimators import Estimator, register_estimator
-from taskpose.estimators.run import failures_path, format_result_row, read_done, run_estimation
+from taskpose.estimators.run import run_estimation
+from taskpose.evaluation.results import failures_path, format_result_row, read_done
 from taskpose.evaluation.results import read_bop_csv
 
 TINY = Path(__file__).parent / "fixtures" / "bop_tiny"
@@ -107,7 +108,7 @@ def test_resume_skips_finished_images_and_tolerates_a_torn_line(tiny):
 
 
 def test_failures_are_recorded_with_reasons_and_the_run_goes_on(tiny):
-    from taskpose.dataset.bop import Target
+    from taskpose.dataset.types import Target
 
     out = tiny / "raises.csv"
     s = run_estimation(tiny, "raises-test", out, workers=1)

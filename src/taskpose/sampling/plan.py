@@ -30,6 +30,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..files import append_durably, atomic_write
+from ..formats import format_header
 from ..parallel import item_seed, make_executor
 from .runner import SetupCache, run_jobs
 
@@ -204,7 +205,5 @@ def open_attempt_log(path: Path, meta: dict, read: Callable, resume_keys: Sequen
         return old, logged
     meta = start(dict(meta))
     with atomic_write(path) as fh:
-        for key, value in meta.items():
-            fh.write(f"# {key}: {value}\n")
-        fh.write(",".join(columns) + "\n")
+        fh.write(format_header(meta) + ",".join(columns) + "\n")
     return meta, []

@@ -217,8 +217,6 @@ def solve_hand_eye(T_world_effector, T_sensor_board, *, source: str = "calibrati
     if len(axes) < 2 or np.linalg.matrix_rank(axes, tol=0.05) < 2:
         raise InputError("the views turn the camera about one axis only; AX = XB leaves the "
                          "translation along it unobserved", path=source, field="views")
-    from ..setups.marker import average_poses
-
     X = _park(A, B)
     boards = [a @ X @ b for a, b in zip(A, B)]
     rt, rr = _spread(boards)
