@@ -12,7 +12,7 @@ experiment per task and seed that no model's samples share:
    per point, 9 points per axis and 0), held against each model by
    ``evaluation.controlled.agreement``: the largest per-axis mean |p − rate| and the share
    of points whose p lies inside the rate's 95 % Clopper-Pearson interval;
-2. held-out off-axis points (``sampling.offaxis.run_offaxis``: 200 draws of the centred
+2. held-out off-axis points (``evaluation.offaxis.run_offaxis``: 200 draws of the centred
    design, 10 trials each), held against each model by ``offaxis.measures_of_rows``: mean
    |p − rate| and the Brier score over every attempt, beside the constant-rate baseline.
 

@@ -213,7 +213,7 @@ def test_samples_round_trip_and_version(tmp_path):
 
 def test_executed_and_offaxis_files_refuse_a_newer_version(tmp_path):
     from taskpose.evaluation import truth as tr
-    from taskpose.sampling.offaxis import POINT_COLUMNS, read_offaxis, write_offaxis_csv
+    from taskpose.evaluation.offaxis import POINT_COLUMNS, read_offaxis, write_offaxis_csv
 
     row = {"method": "m", "scene_id": 1, "im_id": 0, "obj_id": 1, "slot": 0, "task": "task1", "setting": "single",
            "symmetry": 0, "object_symmetry": 0, "tx": 0.001, "ty": 0.0, "tz": 0.0, "rx": 0.0, "ry": 0.0, "rz": 0.0,
@@ -237,7 +237,7 @@ def test_executed_and_offaxis_files_refuse_a_newer_version(tmp_path):
 
 
 @pytest.mark.parametrize("module, fmt", [("taskpose.evaluation.execute", "EXECUTION_LOG_FORMAT"),
-                                         ("taskpose.sampling.offaxis", "LOG_FORMAT")])
+                                         ("taskpose.evaluation.offaxis", "LOG_FORMAT")])
 def test_attempt_logs_refuse_a_newer_version(tmp_path, module, fmt):
     import importlib
 

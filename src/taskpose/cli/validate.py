@@ -1,7 +1,7 @@
 """``taskpose validate``: a task model against attempts in its cell.
 
 Two measures (issue 17): (1) the paper's controlled per-axis experiments (Fig. 1), and
-(2) held-out off-axis points where pose estimates land (``taskpose.sampling.offaxis``):
+(2) held-out off-axis points where pose estimates land (``taskpose.evaluation.offaxis``):
 the centred design and, with ``--executed``, the θ̂ that ``taskpose execute`` ran.
 """
 from __future__ import annotations

@@ -166,7 +166,7 @@ def _agreements(ctx, controlled, log) -> dict:
 
 
 def _offaxis_agreements(ctx, files, log) -> dict:
-    """Per task: its scoring model against its held-out off-axis points (``sampling.offaxis``).
+    """Per task: its scoring model against its held-out off-axis points (``evaluation.offaxis``).
 
     p is the scoring model's at each point; beside it the paper's model's headline measures on
     the same points when the scoring model is another (issue 17: a Brier score below the paper's).
