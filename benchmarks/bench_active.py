@@ -19,6 +19,10 @@ import warnings
 
 import numpy as np
 
+from taskpose.runtime import configure_process
+
+configure_process()  # the settings of the taskpose command (numba, MuJoCo), before they load
+
 from taskpose.sampling.active import MODEL_OPTIONS, ActiveDesign, variance_reducing_batch
 from taskpose.sampling.procedure import sample_displacement
 from taskpose.success import BoundaryModel

@@ -17,6 +17,10 @@ import warnings
 
 import numpy as np
 
+from taskpose.runtime import configure_process
+
+configure_process()  # the settings of the taskpose command (numba, MuJoCo), before they load
+
 from taskpose.dataset.build import default_task_models_dir
 from taskpose.samples import read_samples
 from taskpose.success import BoundaryModel, SuccessModel

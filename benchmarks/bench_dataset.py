@@ -27,6 +27,9 @@ os.environ.setdefault("TASKPOSE_PROGRESS", "0")
 
 
 def main(argv=None) -> int:
+    from taskpose.runtime import configure_process
+
+    configure_process()  # the settings of the taskpose command (numba, MuJoCo), before they load
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--images", type=int, default=24, help="images rendered by the parallel run")
     ap.add_argument("--workers", type=int, default=2)

@@ -29,6 +29,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
+from taskpose.runtime import configure_process  # noqa: E402
+
+configure_process()  # the settings of the taskpose command (numba, MuJoCo), before they load
+
 from estimator_synth import adi, fused_model_cloud, random_pose, render_scene  # noqa: E402
 from taskpose.estimators import get_estimator  # noqa: E402
 from taskpose.estimators.refine import icp_refine  # noqa: E402

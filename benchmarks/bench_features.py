@@ -21,6 +21,10 @@ import time
 import numpy as np
 import trimesh
 
+from taskpose.runtime import configure_process
+
+configure_process()  # the settings of the taskpose command (numba, MuJoCo), before they load
+
 from taskpose.features import (estimate_normals, keypoint_voxel_for, match, radius_neighbors, shot,
                                uniform_keypoints)
 from taskpose.parts import part_mesh

@@ -35,6 +35,10 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMB
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("TASKPOSE_PROGRESS", "0")
 
+from taskpose.runtime import configure_process  # noqa: E402
+
+configure_process()  # the settings of the taskpose command (numba, MuJoCo), before they load
+
 from taskpose.parallel import (DaskExecutor, InProcessExecutor, ProcessExecutor,  # noqa: E402
                                overhead_summary)
 

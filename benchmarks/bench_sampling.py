@@ -16,7 +16,10 @@ import time
 
 import numpy as np
 
-import taskpose.sim  # noqa: F401  (MUJOCO_GL=egl before mujoco is imported)
+from taskpose.runtime import configure_process
+
+configure_process()  # the settings of the taskpose command (numba, MuJoCo), before they load
+
 from taskpose.sampling.procedure import run_attempt, sample_displacement, teach_marker_grasp
 from taskpose.sim import make_setup
 from taskpose.tasks import load_task

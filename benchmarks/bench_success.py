@@ -21,6 +21,10 @@ import time
 
 import numpy as np
 
+from taskpose.runtime import configure_process
+
+configure_process()  # the settings of the taskpose command (numba, MuJoCo), before they load
+
 from taskpose.success import SuccessModel, kernel
 from taskpose.success.synthetic import sample_synthetic
 from taskpose.tasks import load_task
@@ -119,7 +123,7 @@ def vector_width():
 
 
 def bench_vector_width(rates):
-    """The same LOO runs in a child process that keeps LLVM's 256-bit default (taskpose/__init__.py)."""
+    """The same LOO runs in a child process that keeps LLVM's 256-bit default (taskpose.runtime)."""
     env = dict(os.environ, TASKPOSE_VECTOR_WIDTH="256")
     env.pop("NUMBA_CPU_FEATURES", None)
     out = subprocess.run([sys.executable, __file__, "--loo-only"], env=env, capture_output=True, text=True,

@@ -40,6 +40,9 @@ def sampling_speed(tasks, workers, attempts=40, seed=12345) -> float:
 
 
 def main(argv=None):
+    from taskpose.runtime import configure_process
+
+    configure_process()  # the settings of the taskpose command (numba, MuJoCo), before they load
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--work", default="bench_truth", help="working folder (dataset, estimates, executions)")
     ap.add_argument("--dataset", default=None, help="an existing dataset instead of building one in --work")

@@ -16,6 +16,10 @@ import math
 
 import numpy as np
 
+from taskpose.runtime import configure_process
+
+configure_process()  # the settings of the taskpose command (numba, MuJoCo), before they load
+
 from taskpose import se3
 from taskpose.sampling.marker import average_poses
 from taskpose.sim.cell import CellOptions, MujocoCell

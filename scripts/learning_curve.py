@@ -74,6 +74,10 @@ from pathlib import Path
 
 import numpy as np
 
+from taskpose.runtime import configure_process
+
+configure_process()  # the settings of the taskpose command (numba, MuJoCo), before they load
+
 from taskpose.errors import InputError
 from taskpose.evaluation.controlled import agreement
 from taskpose.evaluation.figures import read_controlled

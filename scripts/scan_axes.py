@@ -25,6 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
+from taskpose.runtime import configure_process
+
+configure_process()  # the settings of the taskpose command (numba, MuJoCo), before they load
+
 from taskpose.parallel import make_executor
 from taskpose.tasks import AXES
 from taskpose.sampling.runner import Job, _cached_setup, _options_tuple, run_jobs, teach

@@ -36,6 +36,10 @@ import argparse
 
 import numpy as np
 
+from taskpose.runtime import configure_process
+
+configure_process()  # the settings of the taskpose command (numba, MuJoCo), before they load
+
 from taskpose.sampling.procedure import DESIGNS, sample_displacement
 from taskpose.sampling.validate import clopper_pearson
 from taskpose.success import SuccessModel

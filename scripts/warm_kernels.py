@@ -9,6 +9,9 @@ import numpy as np
 
 
 def main():
+    from taskpose.runtime import configure_process
+
+    configure_process()  # the settings of the taskpose command (numba, MuJoCo), before they load
     t0 = time.time()
     from taskpose.success import SuccessModel
     from taskpose.tasks import load_task

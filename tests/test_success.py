@@ -354,10 +354,14 @@ def test_zero_outside_limits_and_where_weights_underflow():
     q[0, 0] = lim[0, 1] * 1.01       # outside
     q[1] = lim[:, 1] * 0.99          # inside, far from every sample at this tiny bandwidth
     q[2] = theta[0]
+    before = dict(vars(model))
     with pytest.warns(RuntimeWarning, match="underflow"):
-        p = model.predict_proba(q)
+        p, why = model.predict_proba(q, return_diagnostics=True)
     assert p[0] == 0 and p[1] == 0 and p[2] == pytest.approx(y[0])
-    assert model.last_underflow_ == 1 and model.last_outside_ == 1
+    assert why == {"outside": 1, "underflow": 1}
+    assert vars(model).keys() == before.keys()  # prediction leaves the model as it was
+    with pytest.warns(RuntimeWarning, match="underflow"):
+        assert np.array_equal(model.predict_proba(q), p)
 
 
 def test_bounding_box_limits_are_announced():
@@ -537,7 +541,8 @@ def test_full_width_vectors_only_where_the_cpu_has_them_and_the_user_did_not_cho
     import llvmlite.binding as ll
 
     base = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CPU_FEATURES", "TASKPOSE_VECTOR_WIDTH")}
-    out = subprocess.run([sys.executable, "-c", "import os, taskpose; print(os.environ.get('NUMBA_CPU_FEATURES'))"],
+    out = subprocess.run([sys.executable, "-c", "import os, taskpose.runtime as r; r.configure_process(); "
+                          "print(os.environ.get('NUMBA_CPU_FEATURES'))"],
                          env={**base, **env}, capture_output=True, text=True, check=True).stdout.strip()
     if expect == "host":
         host = ll.get_host_cpu_features()

@@ -20,6 +20,7 @@ import traceback
 from .. import __version__
 from ..errors import InputError, escape_control
 from ..files import OutputLocked
+from ..runtime import configure_process
 
 COMMANDS: list[str] = ["sample", "validate", "evaluate", "report", "benchmark", "dataset", "fit", "predict", "demo", "estimate", "execute"]  # each name is a module of this package with register(subparsers)
 
@@ -60,6 +61,7 @@ def user_error(exc: BaseException) -> str | None:
 
 
 def main(args=None) -> int:
+    configure_process()  # before the commands load numba and MuJoCo
     parser = build_parser()
     ns = parser.parse_args(args)
     if not getattr(ns, "func", None):

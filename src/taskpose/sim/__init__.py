@@ -6,10 +6,6 @@ names the cell); see :mod:`taskpose.sim.cell` for the robot program and
 ``make_setup(task, arm="ur5")`` builds the cell on the paper's UR5
 (:mod:`taskpose.sim.ur5`) instead of the default slides and hinges.
 """
-import os
-
-os.environ.setdefault("MUJOCO_GL", "egl")
-
 __all__ = ["make_setup"]
 
 
