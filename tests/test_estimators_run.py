@@ -217,26 +217,49 @@ def test_feature_cache_is_shared_between_methods_and_gives_the_same_poses(tiny):
     assert len(poses(plain)) == 2 and poses(plain) == poses(cached_a)
 
 
-def test_each_object_is_fitted_once_per_process_and_refitted_when_its_model_changes(tiny, tmp_path):
+def test_each_object_is_fitted_once_per_cache_and_refitted_when_its_model_changes(tiny, tmp_path):
     from taskpose.dataset.ply import read_ply, write_ply
-    from taskpose.estimators.run import clear_estimator_cache, estimator_cache_info
+    from taskpose.estimators.run import EstimatorCache
 
-    clear_estimator_cache()
-    run_estimation(tiny, "gc", tiny / "a.csv", workers=1)
+    cache = EstimatorCache()
+    run_estimation(tiny, "gc", tiny / "a.csv", workers=1, cache=cache)
     copy = tmp_path / "copy"
     shutil.copytree(tiny, copy)  # another load, another path, the same models: the fits are shared
-    run_estimation(copy, "gc", copy / "b.csv", workers=1)
-    info = estimator_cache_info()
+    run_estimation(copy, "gc", copy / "b.csv", workers=1, cache=cache)
+    info = cache.info()
     assert info["fits_by"] == {"gc:1": 1}  # object 2 is not a target (and would fail)
     assert info["hits"] >= 3 and info["fit_s"] > 0
     # a rewritten model of object 1 gets its own fit
     ply = copy / "models" / "obj_000001.ply"
     m = read_ply(ply)
     write_ply(ply, m.vertices * 1.01, m.normals, m.colors, m.faces)
-    run_estimation(copy, "gc", copy / "c.csv", workers=1)
-    assert estimator_cache_info()["fits_by"] == {"gc:1": 2}
+    run_estimation(copy, "gc", copy / "c.csv", workers=1, cache=cache)
+    assert cache.info()["fits_by"] == {"gc:1": 2}
     # a different parameter is a different estimator
-    run_estimation(tiny, "gc", tiny / "d.csv", workers=1, params={"seed": 1})
-    assert estimator_cache_info()["fits_by"] == {"gc:1": 3}
-    clear_estimator_cache()
-    assert estimator_cache_info()["fits"] == 0
+    run_estimation(tiny, "gc", tiny / "d.csv", workers=1, params={"seed": 1}, cache=cache)
+    assert cache.info()["fits_by"] == {"gc:1": 3}
+    cache.clear()
+    assert cache.info()["fits"] == 0
+
+
+def test_a_run_without_a_cache_keeps_nothing_in_the_process(tiny):
+    from taskpose.estimators.run import EstimatorCache
+    from taskpose.parallel import InProcessExecutor, worker_state
+
+    with pytest.raises(RuntimeError, match="executor"):
+        worker_state()  # the caller's process holds no worker state
+    run_estimation(tiny, "gc", tiny / "a.csv", workers=1)
+    fresh = EstimatorCache()
+    run_estimation(tiny, "gc", tiny / "b.csv", workers=1, cache=fresh)
+    assert fresh.info()["fits_by"] == {"gc:1": 1}  # nothing was left over from the first run
+    with InProcessExecutor() as ex:  # a borrowed executor: its state keeps the fits between runs
+        run_estimation(tiny, "gc", tiny / "c.csv", executor=ex)
+        run_estimation(tiny, "gc", tiny / "d.csv", executor=ex)
+        (info,) = [r for _, r in ex.map(_cache_info, [0])]
+    assert info["fits_by"] == {"gc:1": 1} and info["hits"] >= 3
+
+
+def _cache_info(_):
+    from taskpose.estimators.run import estimator_cache_info
+
+    return estimator_cache_info()

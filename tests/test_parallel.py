@@ -92,20 +92,11 @@ def test_unknown_scheduler():
         make_executor(scheduler="http://nowhere")
 
 
-def test_auto_chunksize():
-    from taskpose.parallel import auto_chunksize
-
-    assert auto_chunksize(10_000, 2, 0.1) == 50      # 5 s of work per chunk
-    assert auto_chunksize(40, 2, 0.1) == 5           # at least 4 chunks per worker
-    assert auto_chunksize(1, 8, 1.0) == 1
-
-
 def test_chunks_keep_the_overhead_small():
     assert InProcessExecutor().chunksize_for(0.1) == 1
     ex = ProcessExecutor(2)
     assert ex.chunksize_for(0.1) == 1          # 1 ms per chunk is 1 % of 0.1 s
     assert ex.chunksize_for(0.001) == 100      # 1 % of 0.1 s of work
-    assert ex.chunksize_for(0.001, max_overhead=0.02) == 50
     ex.close()
 
 
@@ -203,3 +194,52 @@ def test_a_local_cluster_leaves_the_callers_thread_settings_alone(dask_local):
     # pre-spawn environment must not leak into this process
     assert os.environ.get("NUMBA_NUM_THREADS") == _CALLER_NUMBA
     assert set(dask_local.client.run(lambda: os.environ.get("NUMBA_NUM_THREADS")).values()) == {"1"}
+
+
+def _tick_interval():
+    import dask
+
+    return dask.config.get("distributed.admin.tick.interval")
+
+
+def test_a_local_cluster_keeps_its_dask_settings_to_itself(dask_local):
+    import dask
+    import distributed  # noqa: F401 - its defaults
+
+    # the workers poll rarely (the setting reached them) ...
+    assert set(dask_local.client.run(_tick_interval).values()) == {"1s"}
+    # ... and this process's Dask configuration is Dask's own again
+    assert dask.config.get("distributed.admin.tick.interval") == "20ms"
+    assert dask.config.get("distributed.worker.profile.enabled") is True
+
+
+def test_worker_state_lives_with_its_executor():
+    from taskpose.parallel import WorkerState, worker_state
+
+    with pytest.raises(RuntimeError, match="executor"):
+        worker_state()
+    ex = InProcessExecutor()
+    assert dict(ex.map(_state_id, [0, 1])) == {0: id(ex.state), 1: id(ex.state)}
+    assert isinstance(ex.state, WorkerState) and InProcessExecutor().state is not ex.state
+    with pytest.raises(RuntimeError, match="executor"):
+        worker_state()  # the executor's state was active only while its chunks ran
+
+
+def _state_id(_):
+    from taskpose.parallel import worker_state
+
+    return id(worker_state())
+
+
+def _count(_):
+    from taskpose.parallel import worker_state
+
+    box = worker_state().get("test-count", lambda: [0])
+    box[0] += 1
+    return os.getpid(), box[0]
+
+
+def test_a_worker_process_keeps_its_state_between_chunks():
+    with ProcessExecutor(1) as ex:
+        got = [r for _, r in sorted(ex.map(_count, range(4), chunksize=1))]
+    assert len({pid for pid, _ in got}) == 1 and sorted(n for _, n in got) == [1, 2, 3, 4]

@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures as cf
+import contextlib
+import contextvars
 import math
 import multiprocessing as mp
 import os
@@ -44,8 +46,8 @@ import numpy as np
 from .errors import InputError
 
 __all__ = ["item_seed", "item_rng", "progress_bar", "Executor", "InProcessExecutor",
-           "ProcessExecutor", "DaskExecutor", "make_executor", "default_workers", "auto_chunksize",
-           "ChunkStat", "overhead_summary"]
+           "ProcessExecutor", "DaskExecutor", "make_executor", "default_workers",
+           "ChunkStat", "overhead_summary", "WorkerState", "worker_state"]
 
 # BLAS, numba and Mesa's llvmpipe (the software EGL renderer of the simulated cells) threads
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS", "LP_NUM_THREADS")
@@ -130,6 +132,59 @@ def _limit_threads() -> None:
     # OpenBLAS, MKL and numba when they load, so this runs before any task does.
     for var in _THREAD_VARS:
         os.environ[var] = "1"
+
+
+class WorkerState:
+    """What one worker keeps between the chunks and the runs it is given (loaded data, fitted models).
+
+    A worker's start-up makes one (a local worker process, a Dask worker) and it ends with the
+    worker; an ``InProcessExecutor`` owns one for the work it runs in the caller's process. Work
+    functions reach it with :func:`worker_state`.
+    """
+
+    def __init__(self):
+        self._objects: dict[str, Any] = {}
+
+    def get(self, name: str, factory: Callable[[], Any]) -> Any:
+        """The object kept under ``name``, made by ``factory()`` on first use."""
+        if name not in self._objects:
+            self._objects[name] = factory()
+        return self._objects[name]
+
+    def clear(self) -> None:
+        """Forget everything kept."""
+        self._objects.clear()
+
+
+#: The state of this process when it is a worker: set by a worker's start-up only, never in
+#: the caller's process.
+_WORKER_STATE: WorkerState | None = None
+#: The state of the ``InProcessExecutor`` running the current chunk in the caller's process.
+_IN_PROCESS_STATE: contextvars.ContextVar = contextvars.ContextVar("taskpose_in_process_state", default=None)
+
+
+def worker_state() -> WorkerState:
+    """The ``WorkerState`` of the worker running the current chunk.
+
+    Raises
+    ------
+    RuntimeError
+        Called outside work that a taskpose executor runs.
+    """
+    state = _IN_PROCESS_STATE.get()
+    if state is None:
+        state = _WORKER_STATE
+    if state is None:
+        raise RuntimeError("worker_state() is only available inside work run by a taskpose executor")
+    return state
+
+
+def _start_worker() -> None:
+    """A local worker process's start-up (its environment is its parent's: the same settings)."""
+    global _WORKER_STATE
+    _limit_threads()
+    if _WORKER_STATE is None:
+        _WORKER_STATE = WorkerState()
 
 
 # ------------------------------------------------------------------ statistics
@@ -269,24 +324,19 @@ class Executor:
             return self.task_overhead_s
         return float(np.median(recent))
 
-    def chunksize_for(self, seconds_per_item: float, max_overhead: float | None = None,
-                      remaining: int | None = None) -> int:
+    def chunksize_for(self, seconds_per_item: float, remaining: int | None = None) -> int:
         """Items per chunk for work of ``seconds_per_item``.
 
         Aims at ``target_overhead`` (1 %) of per-chunk overhead (at most
         ``max_chunk_seconds`` of work); with ``remaining`` items left, about
         ``remaining / (2 workers)`` so that the end of a run is finely
         divided, but not below what keeps the overhead under
-        ``max_overhead`` (5 %), nor above ``remaining`` itself. An explicit
-        ``max_overhead`` gives the fixed size for that share (the older
-        interface).
+        ``max_overhead`` (5 %), nor above ``remaining`` itself.
         """
         overhead = self.measured_overhead_s()
         if overhead <= 0:
             return 1
         spi = max(float(seconds_per_item), 1e-9)
-        if max_overhead is not None:
-            return max(1, int(np.ceil(overhead / (max_overhead * spi))))
         hi = max(1, int(np.ceil(min(overhead / self.target_overhead, self.max_chunk_seconds) / spi)))
         lo = min(hi, max(1, int(np.ceil(overhead / (self.max_overhead * spi)))))
         if remaining is None:
@@ -393,6 +443,9 @@ class InProcessExecutor(Executor):
 
     workers = 1
 
+    def __init__(self):
+        self.state = WorkerState()  # what the work keeps between chunks and runs, for this executor's life
+
     def measured_overhead_s(self) -> float:
         # No overhead to amortise: one item per chunk, so that every finished item is
         # delivered (and logged) before the next starts.
@@ -401,7 +454,11 @@ class InProcessExecutor(Executor):
     def _map_chunks(self, fn, chunks, shared):
         for chunk in chunks:
             t = time.time()
-            out = _run_chunk(fn, chunk, shared)
+            token = _IN_PROCESS_STATE.set(self.state)
+            try:
+                out = _run_chunk(fn, chunk, shared)
+            finally:
+                _IN_PROCESS_STATE.reset(token)
             yield out, t, time.time()
 
 
@@ -419,7 +476,7 @@ class ProcessExecutor(Executor):
     def _ensure_pool(self) -> cf.ProcessPoolExecutor:
         if self._pool is None:
             self._pool = cf.ProcessPoolExecutor(
-                max_workers=self.workers, mp_context=mp.get_context("spawn"), initializer=_limit_threads)
+                max_workers=self.workers, mp_context=mp.get_context("spawn"), initializer=_start_worker)
         return self._pool
 
     def _map_chunks(self, fn, chunks, shared):
@@ -462,16 +519,55 @@ class ProcessExecutor(Executor):
             self._pool = None
 
 
+@contextlib.contextmanager
+def _quiet_dask():
+    """Dask settings for the cluster made (or joined) inside the block, undone after it.
+
+    Dask's workers poll themselves many times a second (stack profiler every 10 ms,
+    event-loop tick every 20 ms, system and memory monitors), each time taking the
+    GIL from the task: a measurable tax on CPU-bound Python. Poll rarely. A
+    LocalCluster's scheduler reads these when it starts and its nannies when they are
+    made, so the block need only cover the cluster's start (a nanny restarting a worker
+    later passes it ``_DASK_WORKER_CONFIG`` itself: see ``_connect``). The nannies also write
+    ``pre-spawn-environ`` into *this* process's environment before each spawn (and never
+    undo it). NUMBA_NUM_THREADS is left to the worker plugin: numba refuses to run once its
+    threads are up and the variable changes under it.
+    """
+    import dask
+    import distributed  # noqa: F401 - loads its defaults first, or leaving the block would remove them
+
+    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {})
+    environ.update({var: 1 for var in _THREAD_VARS if var != "NUMBA_NUM_THREADS"})
+    with dask.config.set({**_DASK_WORKER_CONFIG, "distributed.nanny.pre-spawn-environ": environ}):
+        yield
+
+
+#: The Dask settings of a quiet worker (``_quiet_dask``).
+_DASK_WORKER_CONFIG = {"distributed.worker.profile.enabled": False,
+                       "distributed.admin.tick.interval": "1s",
+                       "distributed.admin.system-monitor.interval": "5s",
+                       "distributed.admin.system-monitor.gil.enabled": False,
+                       "distributed.worker.memory.monitor-interval": "1s"}
+
+
 def _dask_worker_plugin():
     from distributed.diagnostics.plugin import WorkerPlugin
 
     class OneThread(WorkerPlugin):
-        """Sets the thread limits in every worker, also in those that join (or restart) later."""
+        """A Dask worker's start-up, also of those that join (or restart) later: the thread limits,
+        the settings of taskpose's entry points (``runtime.configure_process``: a worker may be a
+        ``dask worker`` process that no taskpose command started) and the worker's state."""
 
         name = "taskpose-one-thread"
 
         def setup(self, worker):
+            global _WORKER_STATE
+            from .runtime import configure_process
+
             _limit_threads()
+            configure_process()
+            if _WORKER_STATE is None:  # registering the plugin again keeps what the worker holds
+                _WORKER_STATE = WorkerState()
 
     return OneThread()
 
@@ -491,23 +587,11 @@ class DaskExecutor(Executor):
     task_overhead_s = 0.01  # prior; measured 5-15 ms per chunk on a 2-worker LocalCluster
 
     def __init__(self, scheduler: str, retries: int = 2):
-        import dask
-        from dask.distributed import Client, LocalCluster
+        with _quiet_dask():
+            self._connect(scheduler, retries)
 
-        # Dask's workers poll themselves many times a second (stack profiler every 10 ms,
-        # event-loop tick every 20 ms, system and memory monitors), each time taking the
-        # GIL from the task: a measurable tax on CPU-bound Python. Poll rarely.
-        # The nannies of a LocalCluster write these into *this* process's environment before
-        # each spawn (and never undo it). NUMBA_NUM_THREADS is left to the worker plugin:
-        # numba refuses to run once its threads are up and the variable changes under it.
-        environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {})
-        environ.update({var: 1 for var in _THREAD_VARS if var != "NUMBA_NUM_THREADS"})
-        dask.config.set({"distributed.worker.profile.enabled": False,
-                         "distributed.admin.tick.interval": "1s",
-                         "distributed.admin.system-monitor.interval": "5s",
-                         "distributed.admin.system-monitor.gil.enabled": False,
-                         "distributed.worker.memory.monitor-interval": "1s",
-                         "distributed.nanny.pre-spawn-environ": environ})
+    def _connect(self, scheduler: str, retries: int) -> None:
+        from dask.distributed import Client, LocalCluster
 
         self.scheduler = scheduler
         self.retries = int(retries)
@@ -520,8 +604,11 @@ class DaskExecutor(Executor):
             if n < 1:
                 raise InputError(f"local:N needs N >= 1, got {n}", field="--scheduler")
             before = {var: os.environ.get(var) for var in _THREAD_VARS}
+            # config=: a nanny's snapshot of the configuration shares the block's settings, which
+            # are undone after it; a worker it restarts gets these explicitly
             self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                         dashboard_address=":0", silence_logs=40)
+                                         dashboard_address=":0", silence_logs=40,
+                                         config=dict(_DASK_WORKER_CONFIG))
             self._client = Client(self._cluster)
             for var, value in before.items():  # the caller keeps its own thread settings
                 if value is None:
@@ -598,17 +685,6 @@ class DaskExecutor(Executor):
         self._client.close()
         if self._cluster is not None:
             self._cluster.close()
-
-
-def auto_chunksize(n_items: int, workers: int, seconds_per_item: float, target_seconds: float = 5.0) -> int:
-    """Items per chunk: about ``target_seconds`` of work each, but at least 4 chunks per worker.
-
-    Seconds of work per task keep a scheduler's per-task overhead (milliseconds)
-    negligible; several chunks per worker keep the load balanced.
-    """
-    per_chunk = max(1, int(target_seconds / max(seconds_per_item, 1e-9)))
-    balanced = max(1, n_items // max(1, 4 * workers))
-    return max(1, min(per_chunk, balanced))
 
 
 def make_executor(workers: int | None = None, scheduler: str | None = None) -> Executor:

@@ -38,12 +38,12 @@ import numpy as np
 from ..errors import InputError
 from ..files import append_durably, exclusive_lock
 from ..inputs import csv_cells, decode_text, header_entry, parse_json
-from ..parallel import make_executor
+from ..parallel import make_executor, worker_state
 from ..se3 import is_rigid
 from .base import PoseEstimate, get_estimator
 
 __all__ = ["run_estimation", "RunSummary", "RESULTS_HEADER", "FAILURES_HEADER", "failures_path",
-           "format_result_row", "read_done", "estimate_target", "estimator_cache_info", "clear_estimator_cache",
+           "format_result_row", "read_done", "estimate_target", "estimator_cache_info", "EstimatorCache",
            "prefit", "RESULTS_FORMAT", "results_meta", "read_meta", "dataset_fingerprint", "canonical_params"]
 
 RESULTS_HEADER = ["scene_id", "im_id", "obj_id", "score", "R", "t", "time"]
@@ -205,17 +205,6 @@ def _clean(reason: str) -> str:
 
 
 # ---------------------------------------------------------------- worker side
-# Process-local caches: a worker (a local process or a Dask worker) loads each dataset
-# once and fits each (method, parameters, model) once, then reuses them for every
-# chunk and every run it is given.
-_DATASETS: dict = {}
-_ESTIMATORS: collections.OrderedDict = collections.OrderedDict()  # key -> (estimator | None, error | None)
-_ESTIMATOR_CACHE_SIZE = 32  # fitted estimators hold the model's descriptors (a few MB each)
-_MODEL_KEYS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # dataset -> {obj_id: model hash}
-_FITS: collections.Counter = collections.Counter()  # "method:obj_id" -> fits in this process
-_CACHE_STATS = {"fits": 0, "hits": 0, "fit_s": 0.0}
-
-
 def _stat(path: Path) -> tuple:
     try:
         st = path.stat()
@@ -224,100 +213,132 @@ def _stat(path: Path) -> tuple:
         return ()
 
 
-def _dataset(root, split):
-    """The dataset at ``root`` loaded once per process (reloaded when its files were rewritten)."""
-    root = Path(root)
-    key = (str(root), split, _stat(root / "models" / "models_info.json"), _stat(root / "test_targets_bop19.json"))
-    if key not in _DATASETS:
-        from ..dataset import load_dataset
-        for old in [k for k in _DATASETS if k[:2] == key[:2]]:
-            del _DATASETS[old]
-        _DATASETS[key] = load_dataset(root, split) if split else load_dataset(root)
-    return _DATASETS[key]
+class EstimatorCache:
+    """Loaded datasets and fitted estimators, kept for the life of a worker or a run.
 
+    A worker (a local process, a Dask worker: ``worker_cache()``) loads each dataset once
+    and fits each (method, parameters, model) once, then reuses them for every chunk and
+    every run it is given; an in-process run uses the cache it is given, or one of its own.
 
-def _model_key(dataset, obj_id: int) -> str:
-    """A hash of what a fit sees of object ``obj_id``: the model cloud, its diameter and symmetries.
-
-    Fits are keyed by it, not by the dataset object, so two loads of one dataset share
-    fits and a rewritten model is refitted. Computed once per dataset object and object.
+    Parameters
+    ----------
+    size : fitted estimators kept (least recently used dropped first); they hold the
+        model's descriptors (a few MB each)
     """
-    try:
-        memo = _MODEL_KEYS.setdefault(dataset, {})
-    except TypeError:  # a dataset class without weak references
-        memo = {}
-    if obj_id not in memo:
-        h = hashlib.sha256()
+
+    def __init__(self, size: int = 32):
+        self.size = int(size)
+        self._datasets: dict = {}
+        self._estimators: collections.OrderedDict = collections.OrderedDict()  # key -> (estimator | None, error | None)
+        self._model_keys: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # dataset -> {obj_id: model hash}
+        self._fits: collections.Counter = collections.Counter()  # "method:obj_id" -> fits
+        self._stats = {"fits": 0, "hits": 0, "fit_s": 0.0}
+
+    def dataset(self, root, split):
+        """The dataset at ``root``, loaded once (reloaded when its files were rewritten)."""
+        root = Path(root)
+        key = (str(root), split, _stat(root / "models" / "models_info.json"), _stat(root / "test_targets_bop19.json"))
+        if key not in self._datasets:
+            from ..dataset import load_dataset
+            for old in [k for k in self._datasets if k[:2] == key[:2]]:
+                del self._datasets[old]
+            self._datasets[key] = load_dataset(root, split) if split else load_dataset(root)
+        return self._datasets[key]
+
+    def model_key(self, dataset, obj_id: int) -> str:
+        """A hash of what a fit sees of object ``obj_id``: the model cloud, its diameter and symmetries.
+
+        Fits are keyed by it, not by the dataset object, so two loads of one dataset share
+        fits and a rewritten model is refitted. Computed once per dataset object and object.
+        """
         try:
-            cloud = dataset.model_cloud(obj_id)
+            memo = self._model_keys.setdefault(dataset, {})
+        except TypeError:  # a dataset class without weak references
+            memo = {}
+        if obj_id not in memo:
+            h = hashlib.sha256()
+            try:
+                cloud = dataset.model_cloud(obj_id)
+                info = dataset.model_info(obj_id)
+                for arr in (cloud.points, cloud.normals, info.get("symmetries_discrete")):
+                    if arr is not None:
+                        h.update(np.ascontiguousarray(arr, dtype=np.float64).tobytes())
+                    h.update(b"|")
+                h.update(repr(info.get("diameter")).encode())
+            except Exception as exc:  # noqa: BLE001 - the fit meets (and records) the same error
+                h.update(f"unreadable {getattr(dataset, 'root', '')} {type(exc).__name__}: {exc}".encode())
+            memo[obj_id] = h.hexdigest()
+        return memo[obj_id]
+
+    def fitted(self, dataset, method: str, params: dict, obj_id: int):
+        """The estimator fitted on ``obj_id``, fitted once; an exception is cached too.
+
+        Returns ``(estimator, None)`` or ``(None, reason)``.
+        """
+        obj_id = int(obj_id)
+        key = (method, json.dumps(params, sort_keys=True, default=repr), self.model_key(dataset, obj_id))
+        if key in self._estimators:
+            self._estimators.move_to_end(key)
+            self._stats["hits"] += 1
+            return self._estimators[key]
+        t0 = time.perf_counter()
+        try:
+            est = get_estimator(method, **params)
             info = dataset.model_info(obj_id)
-            for arr in (cloud.points, cloud.normals, info.get("symmetries_discrete")):
-                if arr is not None:
-                    h.update(np.ascontiguousarray(arr, dtype=np.float64).tobytes())
-                h.update(b"|")
-            h.update(repr(info.get("diameter")).encode())
-        except Exception as exc:  # noqa: BLE001 - the fit meets (and records) the same error
-            h.update(f"unreadable {getattr(dataset, 'root', '')} {type(exc).__name__}: {exc}".encode())
-        memo[obj_id] = h.hexdigest()
-    return memo[obj_id]
+            est.fit(dataset.model_cloud(obj_id), diameter=info.get("diameter"), obj_id=obj_id,
+                    symmetries=info.get("symmetries_discrete"))
+            entry = (est, None)
+        except Exception as exc:  # noqa: BLE001 - any failure of a method or plugin is recorded
+            entry = (None, f"fit failed: {type(exc).__name__}: {exc}")
+        self._stats["fits"] += 1
+        self._stats["fit_s"] += time.perf_counter() - t0
+        self._fits[f"{method}:{obj_id}"] += 1
+        self._estimators[key] = entry
+        while len(self._estimators) > self.size:
+            self._estimators.popitem(last=False)
+        return entry
+
+    def info(self) -> dict:
+        """What the cache did: ``fits`` (and ``fit_s`` seconds), ``hits``, ``cached`` (entries
+        held), ``fits_by`` ({"method:obj_id": fits}), ``pid`` (of the process holding it)."""
+        return {**self._stats, "cached": len(self._estimators), "fits_by": dict(self._fits), "pid": os.getpid()}
+
+    def clear(self) -> None:
+        """Forget the fitted estimators, loaded datasets and counters."""
+        self._estimators.clear()
+        self._datasets.clear()
+        self._model_keys.clear()
+        self._fits.clear()
+        self._stats.update(fits=0, hits=0, fit_s=0.0)
 
 
-def _fitted(dataset, method: str, params: dict, obj_id: int):
-    """The estimator fitted on ``obj_id``, fitted once per process; an exception is cached too."""
-    obj_id = int(obj_id)
-    key = (method, json.dumps(params, sort_keys=True, default=repr), _model_key(dataset, obj_id))
-    if key in _ESTIMATORS:
-        _ESTIMATORS.move_to_end(key)
-        _CACHE_STATS["hits"] += 1
-        return _ESTIMATORS[key]
-    t0 = time.perf_counter()
-    try:
-        est = get_estimator(method, **params)
-        info = dataset.model_info(obj_id)
-        est.fit(dataset.model_cloud(obj_id), diameter=info.get("diameter"), obj_id=obj_id,
-                symmetries=info.get("symmetries_discrete"))
-        entry = (est, None)
-    except Exception as exc:  # noqa: BLE001 - any failure of a method or plugin is recorded
-        entry = (None, f"fit failed: {type(exc).__name__}: {exc}")
-    _CACHE_STATS["fits"] += 1
-    _CACHE_STATS["fit_s"] += time.perf_counter() - t0
-    _FITS[f"{method}:{obj_id}"] += 1
-    _ESTIMATORS[key] = entry
-    while len(_ESTIMATORS) > _ESTIMATOR_CACHE_SIZE:
-        _ESTIMATORS.popitem(last=False)
-    return entry
+def worker_cache() -> EstimatorCache:
+    """The ``EstimatorCache`` of the worker running this (``taskpose.parallel.worker_state``)."""
+    return worker_state().get(__name__, EstimatorCache)
 
 
 def estimator_cache_info() -> dict:
-    """What this process's estimator cache did: ``fits`` (and ``fit_s`` seconds), ``hits``,
-    ``cached`` (entries held), ``fits_by`` ({"method:obj_id": fits}), ``pid``.
+    """``EstimatorCache.info()`` of the worker running this.
 
-    Call it in the workers with ``client.run(estimator_cache_info)`` on a Dask cluster.
+    Call it in the workers with ``client.run(estimator_cache_info)`` on a Dask cluster
+    (a worker that has run nothing yet reports an empty cache).
     """
-    return {**_CACHE_STATS, "cached": len(_ESTIMATORS), "fits_by": dict(_FITS), "pid": os.getpid()}
-
-
-def clear_estimator_cache() -> None:
-    """Forget this process's fitted estimators, loaded datasets and counters."""
-    _ESTIMATORS.clear()
-    _DATASETS.clear()
-    _MODEL_KEYS.clear()
-    _FITS.clear()
-    _CACHE_STATS.update(fits=0, hits=0, fit_s=0.0)
+    return worker_cache().info()
 
 
 def prefit(context: dict, obj_ids) -> dict:
-    """Fit (or find fitted) ``context["method"]`` on each of ``obj_ids`` in this process.
+    """Fit (or find fitted) ``context["method"]`` on each of ``obj_ids`` in this worker.
 
     ``context`` has ``root``, ``split``, ``method``, ``params`` (as the shared part of a run).
     Returns ``{"pid", "fit_s", "fits"}`` of this call: the fixed cost a worker pays once.
     """
-    ds = _dataset(context["root"], context["split"])
-    before = dict(_CACHE_STATS)
+    cache = worker_cache()
+    ds = cache.dataset(context["root"], context["split"])
+    before = cache.info()
     for obj_id in obj_ids:
-        _fitted(ds, context["method"], context["params"], int(obj_id))
-    return {"pid": os.getpid(), "fit_s": _CACHE_STATS["fit_s"] - before["fit_s"],
-            "fits": _CACHE_STATS["fits"] - before["fits"]}
+        cache.fitted(ds, context["method"], context["params"], int(obj_id))
+    after = cache.info()
+    return {"pid": os.getpid(), "fit_s": after["fit_s"] - before["fit_s"], "fits": after["fits"] - before["fits"]}
 
 
 def _scene(dataset, scene_id: int, im_id: int, obj_id: int, crop_to_mask: bool, scene_prep: str = "table"):
@@ -367,13 +388,15 @@ def _cached_features(est, scene, cache_dir, scene_id, im_id, obj_id, crop_to_mas
 
 def estimate_target(dataset, method: str, params: dict, scene_id: int, im_id: int, obj_id: int, *,
                     refine=None, crop_to_mask: bool = False, feature_cache=None,
-                    scene_prep: str = "table") -> tuple[str, tuple]:
+                    scene_prep: str = "table", cache: EstimatorCache | None = None) -> tuple[str, tuple]:
     """Estimate one target; returns ``("ok", (score, T, time_s))`` or ``("failed", (reason, time_s))``.
 
     The time counts the scene preparation (``scene.prepare_scene``), not the loading of the image.
+    ``cache`` (an ``EstimatorCache``) keeps the fitted estimator for the next targets; without
+    one the estimator is fitted for this target only.
     """
     t0 = time.perf_counter()
-    est, err = _fitted(dataset, method, params, obj_id)
+    est, err = (cache if cache is not None else EstimatorCache(size=1)).fitted(dataset, method, params, obj_id)
     if est is None:
         return "failed", (err, 0.0)
     try:
@@ -415,10 +438,12 @@ def estimate_target(dataset, method: str, params: dict, scene_id: int, im_id: in
 
 
 def _work(job: dict):
-    ds = _dataset(job["root"], job["split"])
+    cache = worker_cache()
+    ds = cache.dataset(job["root"], job["split"])
     return estimate_target(ds, job["method"], job["params"], job["scene_id"], job["im_id"], job["obj_id"],
                            refine=job["refine"], crop_to_mask=job["crop_to_mask"],
-                           feature_cache=job["feature_cache"], scene_prep=job.get("scene_prep", "table"))
+                           feature_cache=job["feature_cache"], scene_prep=job.get("scene_prep", "table"),
+                           cache=cache)
 
 
 def _work_target(context: dict, target: tuple):
@@ -443,7 +468,7 @@ def _targets(dataset, targets):
 
 def run_estimation(dataset, method: str, out_csv, targets=None, workers: int | None = None, refine=None,
                    crop_to_mask: bool = False, params: dict | None = None, feature_cache=None,
-                   scene_prep: str = "table", executor=None) -> RunSummary:
+                   scene_prep: str = "table", executor=None, cache: EstimatorCache | None = None) -> RunSummary:
     """Estimate every target with one method; write the BOP results CSV (resumable).
 
     Parameters
@@ -468,6 +493,8 @@ def run_estimation(dataset, method: str, out_csv, targets=None, workers: int | N
         raw cloud of the whole image. Counted in the ``time`` column.
     executor : a ``taskpose.parallel`` Executor to run on (local processes or a Dask
         cluster; the caller closes it); overrides ``workers``
+    cache : an ``EstimatorCache`` for a run in this process, to share its fits with later
+        runs (default: one of this run's own); workers keep their own (``worker_cache``)
 
     One pose per target (the method's best), also when ``inst_count > 1``.
     Each worker process fits the estimator once per object and keeps it for later
@@ -506,11 +533,11 @@ def run_estimation(dataset, method: str, out_csv, targets=None, workers: int | N
         todo_all = _targets(dataset, targets)
         done = _check_resume(out, RESULTS_HEADER, meta) | _check_resume(fail_path, FAILURES_HEADER, meta)
         return _run_locked(dataset, method, params, out, fail_path, meta, todo_all, done, workers, refine,
-                           crop_to_mask, feature_cache, scene_prep, executor)
+                           crop_to_mask, feature_cache, scene_prep, executor, cache)
 
 
 def _run_locked(dataset, method, params, out, fail_path, meta, todo_all, done, workers, refine, crop_to_mask,
-                feature_cache, scene_prep, executor) -> RunSummary:
+                feature_cache, scene_prep, executor, cache=None) -> RunSummary:
     todo = [t for t in todo_all if (t.scene_id, t.im_id, t.obj_id) not in done]
     todo.sort(key=lambda t: (t.obj_id, t.scene_id, t.im_id))  # a worker meets each object in a run of images
     skipped = len(todo_all) - len(todo)
@@ -520,7 +547,8 @@ def _run_locked(dataset, method, params, out, fail_path, meta, todo_all, done, w
     try:
         if executor is None and (workers is not None and int(workers) <= 1 or len(todo) <= 1):
             ex = make_executor(1)
-            fn = _InProcess(dataset, method, params, refine, crop_to_mask, feature_cache, scene_prep)
+            fn = _InProcess(dataset, method, params, refine, crop_to_mask, feature_cache, scene_prep,
+                            cache if cache is not None else EstimatorCache())
             items, shared = [(t.scene_id, t.im_id, t.obj_id) for t in todo], {}
         else:
             ex = _Borrowed(executor) if executor is not None else make_executor(workers)
@@ -571,13 +599,15 @@ class _Borrowed:
 class _InProcess:
     """The work function of an in-process run: uses the caller's dataset object."""
 
-    def __init__(self, dataset, method, params, refine, crop_to_mask, feature_cache=None, scene_prep="table"):
+    def __init__(self, dataset, method, params, refine, crop_to_mask, feature_cache=None, scene_prep="table",
+                 cache=None):
         self.dataset, self.method, self.params = dataset, method, params
         self.refine, self.crop_to_mask, self.feature_cache = refine, crop_to_mask, feature_cache
         self.scene_prep = scene_prep
+        self.cache = cache if cache is not None else EstimatorCache()
 
     def __call__(self, target):
         scene_id, im_id, obj_id = target
         return estimate_target(self.dataset, self.method, self.params, scene_id, im_id, obj_id,
                                refine=self.refine, crop_to_mask=self.crop_to_mask, feature_cache=self.feature_cache,
-                               scene_prep=self.scene_prep)
+                               scene_prep=self.scene_prep, cache=self.cache)
