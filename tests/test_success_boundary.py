@@ -112,6 +112,9 @@ def test_canonical_grasp_and_limits(ellipsoid_fit):
     out = np.zeros((3, 6))
     out[0, 0], out[1, 4], out[2] = 1.0001, -1.01, 2.0
     assert np.all(model.predict_proba(out) == 0.0)
+    before = set(vars(model))
+    p, why = model.predict_proba(np.r_[out, np.zeros((1, 6))], return_diagnostics=True)
+    assert why == {"outside": 3} and p[3] >= 0.95 and set(vars(model)) == before  # the model is not changed
     q = np.random.default_rng(0).uniform(-1, 1, (500, 6))
     p = model.predict_proba(q)
     assert np.all((p >= 0) & (p <= 1))

@@ -26,7 +26,7 @@ def run(args) -> int:
     theta = read_poses(args.poses)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        p = model.predict_proba(theta)
+        p, why = model.predict_proba(theta, return_diagnostics=True)
     if args.out:
         with atomic_write(args.out, "w") as fh:
             fh.write(",".join(POSE_COLUMNS) + ",p\n")
@@ -35,8 +35,8 @@ def run(args) -> int:
         print(f"wrote {len(p)} probabilities to {args.out}", file=sys.stderr)
     else:
         sys.stdout.write("".join(f"{v:.6f}\n" for v in p))
-    underflow = getattr(model, "last_underflow_", None)  # a kernel model's: the boundary model has no weights
-    print(f"{len(p)} poses: mean p {np.mean(p):.4f}; {model.last_outside_} outside the sampling limits (p = 0)"
+    underflow = why.get("underflow")  # a kernel model's: the boundary model has no weights
+    print(f"{len(p)} poses: mean p {np.mean(p):.4f}; {why['outside']} outside the sampling limits (p = 0)"
           + ("" if underflow is None else f", {underflow} with all kernel weights underflowing (p = 0)"),
           file=sys.stderr)
     return 0

@@ -389,16 +389,20 @@ class BoundaryModel:
         theta = check_theta(theta)
         return np.all((theta >= self.limits_[:, 0]) & (theta <= self.limits_[:, 1]), axis=1)
 
-    def predict_proba(self, theta, chunk: int = 65536) -> np.ndarray:
-        """p(θ), 0 outside the limits.
+    def predict_proba(self, theta, chunk: int = 65536, *, return_diagnostics: bool = False):
+        """p(θ), 0 outside the limits. The model is not changed.
 
         Parameters
         ----------
         theta : (M, 6) float, m and rad
+        chunk : queries evaluated at once (memory, not the result)
+        return_diagnostics : also return what set p to 0
 
         Returns
         -------
         p : (M,) float in [0, 1]
+        diagnostics : dict, only with ``return_diagnostics``: ``outside`` (queries outside the
+            sampling limits; the model has no kernel weights to underflow)
         """
         self._check_fitted()
         theta = check_theta(theta)
@@ -408,8 +412,10 @@ class BoundaryModel:
         for s in range(0, idx.size, chunk):
             rows = idx[s:s + chunk]
             p[rows] = np.exp(_log_p(self.params_, self._lay, _unit(theta[rows], self.limits_))[0])
-        self.last_outside_ = int((~inside).sum())
-        return np.clip(p, 0.0, 1.0)
+        p = np.clip(p, 0.0, 1.0)
+        if return_diagnostics:
+            return p, {"outside": int((~inside).sum())}
+        return p
 
     def log_likelihood(self, theta, y) -> float:
         """Σ log p(y_i | θ_i) at given samples, p clipped to [1e-12, 1 − 1e-12]."""

@@ -201,7 +201,6 @@ class SuccessModel:
         one_se (what the one-standard-error rule did: the joint optimum, each
         axis tried with its LOO loss and paired standard error, the axes smoothed)
     metadata_ : dict, provenance written into the model file
-    last_underflow_ : int, queries of the last predict_proba where every weight underflowed (p = 0)
     cutoff_effect_ : dict or None, measured effect of the local cut-off on p
 
     Examples
@@ -612,17 +611,22 @@ class SuccessModel:
             return kernel.predict_sums_local(theta, self._theta_s, self._npos, self.bandwidth_, self.radius_)
         return kernel.predict_sums(theta, self._theta_s, self._npos, self.bandwidth_)
 
-    def predict_proba(self, theta) -> np.ndarray:
+    def predict_proba(self, theta, *, return_diagnostics: bool = False):
         """p̂_h(θ), paper eq. prob_grasp; 0 outside the limits and where every weight underflows.
+
+        The model is not changed (a RuntimeWarning says how many queries underflowed).
 
         Parameters
         ----------
         theta : (M, 6) float, m and rad
+        return_diagnostics : also return what set p to 0
 
         Returns
         -------
-        p : (M,) float in [0, 1]. ``last_underflow_`` counts the queries inside
-            the limits where every kernel weight underflowed.
+        p : (M,) float in [0, 1]
+        diagnostics : dict, only with ``return_diagnostics``: ``outside`` (queries outside the
+            sampling limits) and ``underflow`` (queries inside them where every kernel weight
+            underflowed)
         """
         self._check_fitted()
         theta = check_theta(theta)
@@ -634,11 +638,12 @@ class SuccessModel:
         p_in = np.zeros(b.shape)
         p_in[ok] = sums[ok, 0] / b[ok]
         p[inside] = np.clip(p_in, 0.0, 1.0)
-        self.last_underflow_ = int((~ok).sum())
-        self.last_outside_ = int((~inside).sum())
-        if self.last_underflow_:
-            warnings.warn(f"{self.last_underflow_} of {theta.shape[0]} queries are so far from every sample "
+        underflow = int((~ok).sum())
+        if underflow:
+            warnings.warn(f"{underflow} of {theta.shape[0]} queries are so far from every sample "
                           "that all kernel weights underflow: p = 0 there", RuntimeWarning, stacklevel=2)
+        if return_diagnostics:
+            return p, {"outside": int((~inside).sum()), "underflow": underflow}
         return p
 
     # ------------------------------------------------------------------ diagnostics hooks
