@@ -21,14 +21,15 @@ def test_atomic_write_replaces_whole_or_not_at_all(tmp_path):
     assert path.read_text() == "new"
 
 
-def test_atomic_write_uses_the_umask_mode(tmp_path):
-    old = os.umask(0o022)
+@pytest.mark.parametrize("umask,mode", [(0o022, 0o644), (0o002, 0o664), (0o077, 0o600)])
+def test_atomic_write_uses_the_umask_mode(tmp_path, umask, mode):
+    old = os.umask(umask)
     try:
         with atomic_write(tmp_path / "b.txt") as fh:
             fh.write("x")
     finally:
         os.umask(old)
-    assert stat.S_IMODE(os.stat(tmp_path / "b.txt").st_mode) == 0o644
+    assert stat.S_IMODE(os.stat(tmp_path / "b.txt").st_mode) == mode
 
 
 def test_append_and_hash(tmp_path):
@@ -123,3 +124,11 @@ def test_the_folder_is_fsynced_after_the_rename(tmp_path, monkeypatch):
         fh.write("x")
     assert synced == [tmp_path / "sub"]
     files.fsync_directory(tmp_path / "no such folder")  # never fatal
+
+
+def test_atomic_write_leaves_the_umask_alone(tmp_path, monkeypatch):
+    calls = []
+    monkeypatch.setattr(os, "umask", lambda *a: calls.append(a) or 0o022)  # any call is a process-wide change
+    with atomic_write(tmp_path / "c.txt") as fh:
+        fh.write("x")
+    assert calls == [] and (tmp_path / "c.txt").read_text() == "x"

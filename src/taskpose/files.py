@@ -6,6 +6,7 @@ import fcntl
 import hashlib
 import os
 import re
+import secrets
 import tempfile
 import time
 from pathlib import Path
@@ -52,7 +53,7 @@ def exclusive_lock(path):
 def temporary_pattern(path) -> re.Pattern:
     """The names of ``atomic_write``'s temporary files of ``path``: ``.NAME.<pid>-<random>.tmp``.
 
-    The writer's process id is group 1. ``mkstemp``'s random part holds no dot, so the
+    The writer's process id is group 1. The random part (hexadecimal) holds no dot, so the
     pattern of ``a.csv`` never matches a temporary of another file (``a.csv.1-x``'s own
     temporaries are ``.a.csv.1-x.<pid>-<random>.tmp``).
     """
@@ -131,6 +132,23 @@ def fsync_directory(folder) -> None:
         os.close(fd)
 
 
+def _create_temporary(path: Path) -> tuple[int, str]:
+    """Create ``.NAME.<pid>-<random>.tmp`` beside ``path``, exclusively; returns its descriptor and path.
+
+    Made with mode 0666 for the kernel to apply the umask (and a folder's default ACL), so the
+    result gets the mode any new file of this process would: ``tempfile.mkstemp`` makes private
+    (0600) files, and reading the umask means setting it, for every thread of the process.
+    """
+    flags = os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+    for _ in range(tempfile.TMP_MAX):
+        name = path.parent / f".{path.name}.{os.getpid()}-{secrets.token_hex(6)}.tmp"
+        try:
+            return os.open(name, flags, 0o666), str(name)
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no unused temporary name beside {path}")
+
+
 @contextlib.contextmanager
 def atomic_write(path, mode: str = "w", **kwargs):
     """Open a temporary file beside ``path``; on success, fsync and rename it over ``path``.
@@ -142,11 +160,7 @@ def atomic_write(path, mode: str = "w", **kwargs):
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}-", suffix=".tmp", dir=path.parent)
-    # mkstemp makes private (0600) files; give the result the usual umask-based mode.
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
+    fd, tmp = _create_temporary(path)
     try:
         with os.fdopen(fd, mode, **kwargs) as fh:
             yield fh
