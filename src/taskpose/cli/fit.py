@@ -1,7 +1,8 @@
 """``taskpose fit SAMPLES.csv -o MODEL.npz``: fit a success model to grasp samples.
 
 ``--estimator nw`` (the default) is the paper's Nadaraya-Watson estimate; ``--estimator boundary``
-the boundary model (``taskpose.success.boundary``). Both record the same provenance.
+the boundary model (``taskpose.success.boundary``). Both record the same provenance
+(``taskpose.success.fitting.fit_sample_file`` fits; this command parses, calls and prints).
 """
 from __future__ import annotations
 
@@ -77,68 +78,46 @@ def _fmt_h(h):
 
 
 def run(args) -> int:
-    from ..files import sha256_file
-    from ..samples import read_samples
-    from ..success import SuccessModel
-    from ..success.diagnostics import calibration_table, summary
-    from ..tasks import check_limits, load_task
+    from ..success.fitting import NW_ONLY_OPTIONS, fit_sample_file
+    from ..tasks import check_limits
 
-    samples = read_samples(args.samples)
-    task = None
-    limits = None
-    if args.task:
-        task = load_task(args.task)
-        limits = task.limits
-    elif args.limits:
-        limits = check_limits(parse_limits(args.limits), "--limits")
-    elif samples.meta.get("task"):
-        try:
-            task = load_task(samples.meta["task"])
-            limits = task.limits
-            print(f"limits of task {task.name!r}, named in the sample file", file=sys.stderr)
-        except InputError:
-            task = None
-    if args.estimator != "nw":
-        given = [flag for flag, v in (("--bandwidth", args.bandwidth), ("--neighbors", args.neighbors),
-                                      ("--radius", args.radius), ("--loo-subsample", args.loo_subsample))
-                 if v is not None]
+    if args.estimator != "nw":  # named as flags here; the library names its parameters
+        given = ["--" + name.replace("_", "-") for name in NW_ONLY_OPTIONS if getattr(args, name) is not None]
         if given:
             raise InputError(f"{', '.join(given)}: options of the nw estimator, not of {args.estimator}",
                              field=given[0])
+    limits = check_limits(parse_limits(args.limits), "--limits") if args.limits else None
     bandwidth = parse_bandwidth(args.bandwidth) if args.bandwidth else None
-    print(f"{len(samples)} samples ({int(samples.y.sum())} successes) from {args.samples}", file=sys.stderr)
-    seed = args.seed if args.seed is not None else samples.meta.get("seed")
-    provenance = {
-        "sample_file": str(args.samples), "sample_sha256": sha256_file(args.samples),
-        "task": task.name if task else samples.meta.get("task"), "task_sha256": task.sha256 if task else None,
-        # what evaluate compares with the dataset's task file: a changed grasp or limit is a different task
-        "task_sampling_sha256": task.sampling_sha256 if task else samples.meta.get("sampling_sha256"),
-        "setup": samples.meta.get("setup"),
-        "simulator_version": samples.meta.get("setup_version", samples.meta.get("simulator_version")),
-        "seed": seed, "design": samples.meta.get("design", "uniform" if samples.meta.get("setup") else None),
-    }
-
-    if args.estimator == "boundary":
-        return _fit_boundary(args, samples, limits, provenance)
 
     def progress(it, h, ll):
         print(f"  iteration {it:3d}  LOO log-likelihood {ll:.4f}", file=sys.stderr, flush=True)
 
-    model = SuccessModel(bandwidth=bandwidth, limits=limits, neighbors=args.neighbors or "auto", radius=args.radius,
-                         max_iter=100 if args.max_iter is None else args.max_iter, loo_subsample=args.loo_subsample,
-                         random_state=args.seed)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        model.fit(samples.theta, samples.y, provenance=provenance, callback=progress)
+        model = fit_sample_file(args.samples, estimator=args.estimator, task=args.task, limits=limits,
+                                bandwidth=bandwidth, neighbors=args.neighbors, radius=args.radius,
+                                max_iter=args.max_iter, loo_subsample=args.loo_subsample, seed=args.seed,
+                                log=lambda text: print(text, file=sys.stderr), callback=progress)
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
-    diag = summary(model)
-    model.metadata_["diagnostics"] = diag
     model.save(args.out)
+    if args.estimator == "boundary":
+        _print_boundary(model)
+    else:
+        _print_nw(model)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _print_nw(model) -> None:
+    from ..success.diagnostics import calibration_table
+
+    diag = model.metadata_["diagnostics"]
     info = model.fit_info_
+    n = model.theta_.shape[0]
     print(f"bandwidth: {_fmt_h(model.bandwidth_)}")
     print(f"bandwidth (SI): {' '.join(f'{v:.6g}' for v in model.bandwidth_)}")
-    print(f"LOO log-likelihood: {info['objective']:.4f} ({info['objective'] / len(samples):.4f} per sample); "
+    print(f"LOO log-likelihood: {info['objective']:.4f} ({info['objective'] / n:.4f} per sample); "
           f"{info['n_iter']} iterations, {info['n_eval']} evaluations, {info['time_s']:.2f} s, "
           f"{info['method']} sums")
     print(f"LOO Brier score: {diag['loo_brier']:.4f} (base rate alone: {diag['brier_of_base_rate']:.4f}); "
@@ -151,39 +130,16 @@ def run(args) -> int:
         print(f"cut-off at scaled distance {c['radius']:.3g}: max |dp| {c['max_abs_dp']:.2e}{share} over "
               f"{c['n_checked']} checked samples (worst-case bound {c['max_bound']:.2e})")
     print(calibration_table(model).to_text())
-    print(f"wrote {args.out}")
-    return 0
 
 
-def _fit_boundary(args, samples, limits, provenance) -> int:
-    """``--estimator boundary``: fit, save with the same provenance as nw, print what the fit found."""
-    from ..success import BoundaryModel
-    from ..success.model import _check_limits_any, _inside_only
-
-    theta, y = samples.theta, samples.y
-    if limits is not None:  # refused as nw refuses them: samples of another task, most likely
-        theta, y, _ = _inside_only(theta, y, _check_limits_any(limits), False, str(args.samples))
-    kw = {} if args.max_iter is None else {"max_iter": args.max_iter}
-    model = BoundaryModel(limits=limits, random_state=0 if args.seed is None else args.seed, **kw)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        model.fit(theta, y, provenance=provenance)
-    for w in caught:
-        print(f"warning: {w.message}", file=sys.stderr)
-    p0 = float(model.predict_proba(np.zeros((1, 6)))[0])
-    p = model.predict_proba(theta)
-    brier = float(np.mean((p - y) ** 2))
-    rate = float(np.mean(y))
-    model.metadata_["diagnostics"] = {"p_at_canonical": p0, "in_sample_brier": brier,
-                                      "brier_of_base_rate": rate * (1 - rate)}
-    model.save(args.out)
+def _print_boundary(model) -> None:
+    diag = model.metadata_["diagnostics"]
     info = model.fit_info_
+    n = int(info["n_samples"])
     print(f"boundary model: {model.faces} faces, {model.stars} stars, {info['n_params']} parameters; "
           f"p0 {model.p0_:.4f}")
-    print(f"log-likelihood: {info['log_likelihood']:.4f} ({info['log_likelihood'] / len(y):.4f} per sample); "
+    print(f"log-likelihood: {info['log_likelihood']:.4f} ({info['log_likelihood'] / n:.4f} per sample); "
           f"{info['n_iter']} iterations of the best of {len(info['starts'])} starts, {info['time_s']:.2f} s, "
           f"{'converged' if info['converged'] else 'not converged: ' + info['message']}")
-    print(f"in-sample Brier score: {brier:.4f} (base rate alone: {rate * (1 - rate):.4f})")
-    print(f"p at the canonical grasp: {p0:.3f}")
-    print(f"wrote {args.out}")
-    return 0
+    print(f"in-sample Brier score: {diag['in_sample_brier']:.4f} (base rate alone: {diag['brier_of_base_rate']:.4f})")
+    print(f"p at the canonical grasp: {diag['p_at_canonical']:.3f}")
