@@ -86,7 +86,7 @@ from taskpose.parallel import make_executor
 from taskpose.sampling.active import ActiveDesign
 from taskpose.sampling.log import read_log
 from taskpose.sampling.offaxis import measures_of_rows, run_offaxis
-from taskpose.sampling.runner import collect_samples, make_setup
+from taskpose.sampling.runner import collect_samples
 from taskpose.sampling.validate import validate, write_validation
 from taskpose.success import BoundaryModel, SuccessModel
 from taskpose.success.synthetic import RegionSuccess
@@ -143,8 +143,7 @@ def experiments(task, folder: Path, seed: int, setup: str, options: dict, execut
     if not (vdir / "validation.csv").is_file():
         result = validate(task, _Constant(), trials=trials, points=9, seed=seed, setup=setup, setup_options=options,
                           executor=executor)
-        local = make_setup(task, setup, **options)
-        write_validation(result, vdir, task, None, setup_name=local.name, setup_version=local.version, seed=seed)
+        write_validation(result, vdir, task, None, seed=seed)
     result = run_offaxis(task, _Constant(), folder / "offaxis", points=points, trials=10, seed=seed, setup=setup,
                          setup_options=options, executor=executor, progress=False, figure=False)
     return read_controlled(vdir), result.rows

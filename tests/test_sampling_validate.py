@@ -65,7 +65,8 @@ def test_validate_against_the_exact_model(tmp_path):
         assert result.summary[axis]["mae"] < 0.12
     assert result.summary["all"]["mae"] < 0.07
     assert result.summary["all"]["inside_share"] >= 0.85
-    paths = write_validation(result, tmp_path / "v", TASK1, model, setup_name="scripted", setup_version="1", seed=2)
+    assert (result.setup_name, result.setup_version) == ("scripted", "1")  # the setup the attempts ran in
+    paths = write_validation(result, tmp_path / "v", TASK1, model, seed=2)
     for key in ("csv", "summary", "attempts", "png", "pdf"):
         assert paths[key].stat().st_size > 0
     with open(paths["csv"]) as fh:
@@ -73,6 +74,7 @@ def test_validate_against_the_exact_model(tmp_path):
     assert len(rows) == n_points and float(rows[0]["ci_low"]) <= float(rows[0]["ci_high"])
     assert json.loads(paths["summary"].read_text())["summary"]["all"]["points"] == n_points
     assert read_log(paths["attempts"]).n_valid == n_points * 30
+    assert "# setup: scripted\n" in paths["attempts"].read_text() and "# setup_version: 1\n" in paths["attempts"].read_text()
 
 
 def test_validate_against_a_wrong_model_is_caught():
@@ -94,7 +96,7 @@ def test_invalid_trials_are_rerun_until_each_point_has_its_trials():
 
 
 def test_validate_command(tmp_path, capsys):
-    success = pytest.importorskip("taskpose.success")
+    import taskpose.success as success  # an ImportError here is a failure, not a skip
     rng = np.random.default_rng(0)
     theta = rng.uniform(TASK1.limits[:, 0], TASK1.limits[:, 1], (400, 6))
     y = (rng.random(400) < gaussian_success(TASK1)(theta)).astype(int)

@@ -87,14 +87,11 @@ def run(args) -> int:
 
 
 def _controlled(args, task, model, executor) -> None:
-    from ..sampling.runner import _cached_setup
     from ..sampling.validate import validate, write_validation
 
     result = validate(task, model, trials=args.trials, points=args.points, seed=args.seed, setup=args.setup,
                       executor=executor)
-    setup = _cached_setup(task, args.setup, ())
-    paths = write_validation(result, args.out, task, model, setup_name=setup.name, setup_version=setup.version,
-                             seed=args.seed)
+    paths = write_validation(result, args.out, task, model, seed=args.seed)
     for axis, s in result.summary.items():
         print(f"{axis:>4}: points {s['points']:3d}  MAE {s['mae']:.3f}  p inside 95% CI {s['inside_share']:.0%}")
     g = result.goal

@@ -98,6 +98,7 @@ class ValidationResult:
         interval, and the same over all points
     attempts : list of Attempt, every attempt run (valid and invalid), by index
     T_marker_grasp : (4, 4) float, the taught marker-to-grasp offset used
+    setup_name, setup_version : str, the setup the attempts ran in (its ``name`` and ``version``)
     goal : dict, ``goal_verdict`` of the summary
     """
 
@@ -105,6 +106,8 @@ class ValidationResult:
     summary: dict
     attempts: list
     T_marker_grasp: np.ndarray
+    setup_name: str = ""
+    setup_version: str = ""
 
     @property
     def goal(self) -> dict:
@@ -202,7 +205,8 @@ def validate(task, model, *, trials: int = 10, points: int = 9, seed: int = 0, s
                      "inside": bool(lo <= p[j] <= hi), "invalid": invalid[j], "ess": float(ess[j])})
     attempts.sort(key=lambda a: a.index)
     return ValidationResult(rows=rows, summary=_summary([r for r in rows if r["trials"] > 0]), attempts=attempts,
-                            T_marker_grasp=np.array(T).reshape(4, 4))
+                            T_marker_grasp=np.array(T).reshape(4, 4), setup_name=local.name,
+                            setup_version=local.version)
 
 
 def _effective_samples(model, thetas) -> np.ndarray:
@@ -219,9 +223,11 @@ ROW_FIELDS = ("axis", "value", "trials", "successes", "rate", "ci_low", "ci_high
               "ess")
 
 
-def write_validation(result: ValidationResult, out_dir, task: Task, model=None, *, setup_name="", setup_version="",
-                     seed: int = 0) -> dict:
+def write_validation(result: ValidationResult, out_dir, task: Task, model=None, *, setup_name=None,
+                     setup_version=None, seed: int = 0) -> dict:
     """Write ``validation.csv``, ``summary.json``, ``attempts.csv`` and the figure (PNG, PDF) into ``out_dir``.
+
+    ``setup_name`` and ``setup_version`` (in ``attempts.csv``'s header) default to the result's.
 
     Returns
     -------
@@ -239,7 +245,8 @@ def write_validation(result: ValidationResult, out_dir, task: Task, model=None, 
     with atomic_write(paths["summary"]) as fh:
         json.dump({"task": task.name, "summary": result.summary, "goal": result.goal}, fh, indent=2)
         fh.write("\n")
-    meta = run_metadata(task, setup_name, setup_version, seed, result.T_marker_grasp)
+    meta = run_metadata(task, result.setup_name if setup_name is None else setup_name,
+                        result.setup_version if setup_version is None else setup_version, seed, result.T_marker_grasp)
     with atomic_write(paths["attempts"]) as fh:  # a finished run: one atomic write, same format as a log
         for key, value in meta.items():
             fh.write(f"# {key}: {value}\n")
