@@ -5,6 +5,8 @@ import pytest
 from estimator_synth import adc, correspondence_set
 from taskpose.estimators import (Estimator, PoseEstimate, available_estimators, estimator_class, get_estimator,
                                  register_estimator)
+from taskpose.estimators.base import builtin_estimators
+from taskpose.estimators.stage import CorrespondenceEstimator
 from taskpose.errors import InputError
 from taskpose.estimators.geometric_consistency import gc_clusters
 from taskpose.estimators.kabsch import ransac_rigid, rigid_fit, rigid_fit_batch
@@ -12,13 +14,16 @@ from taskpose.estimators.search_of_inliers import otsu_threshold
 from taskpose.estimators.spectral import principal_eigenvector, rigidity_affinity, spectral_select
 from taskpose.se3 import is_rigid, phi
 
-GROUPING = ["ransac", "hg", "st", "gc", "si"]
-BUILTIN = ["ransac", "nnsr", "hg", "st", "gc", "si", "ppf", "fpfh"]
+BUILTIN = builtin_estimators()
+CORRESPONDENCE = [n for n in BUILTIN if issubclass(estimator_class(n), CorrespondenceEstimator)]
+# nnsr groups by distinctiveness, which these synthetic sets lack: it has a test of its own
+GROUPING = [n for n in CORRESPONDENCE if n != "nnsr"]
 
 
 # ----------------------------------------------------------------------------- registry
 def test_registry_names():
     assert set(BUILTIN) <= set(available_estimators())
+    assert len(CORRESPONDENCE) == 6  # the paper's six grouping methods share the feature stage
 
 
 @pytest.mark.parametrize("name", BUILTIN)
@@ -198,7 +203,7 @@ def test_nnsr_finds_the_pose_when_distinctiveness_separates():
     assert ok == 8
 
 
-@pytest.mark.parametrize("name", GROUPING + ["nnsr"])
+@pytest.mark.parametrize("name", CORRESPONDENCE)
 def test_scene_without_the_object_scores_low(name):
     with_obj, without = [], []
     for trial in range(4):
@@ -208,7 +213,7 @@ def test_scene_without_the_object_scores_low(name):
     assert max(without) < 0.5 * min(with_obj)
 
 
-@pytest.mark.parametrize("name", GROUPING + ["nnsr"])
+@pytest.mark.parametrize("name", CORRESPONDENCE)
 def test_deterministic_with_a_seed(name):
     s = correspondence_set(np.random.default_rng(7), n_inliers=30, n_outliers=150, noise=0.001)
     T1, sc1, _ = _group(name, s, seed=11)
@@ -219,3 +224,17 @@ def test_deterministic_with_a_seed(name):
 def test_pose_estimate_failed():
     r = PoseEstimate.failed("no depth", 0.1)
     assert not r.ok and r.T_sensor_model is None and r.failure == "no depth"
+
+
+def test_the_shared_options_keep_each_methods_defaults():
+    from taskpose.estimators.stage import StageOptions
+
+    for name in CORRESPONDENCE:
+        est = get_estimator(name)
+        assert isinstance(est.options, StageOptions) and est.seed == 0 and est.verify is True
+        # spectral's quadratic affinity matrix keeps fewer correspondences (its default since the first release)
+        assert est.max_correspondences == (2000 if name == "st" else 3000)
+        given = get_estimator(name, voxel=0.002, seed=4, max_correspondences=10)
+        assert (given.voxel, given.seed, given.max_correspondences) == (0.002, 4, 10) == (
+            given.options.voxel, given.options.seed, given.options.max_correspondences)
+        assert "voxel" in given.get_params() and given.get_params()["voxel"] == 0.002

@@ -10,11 +10,14 @@ import pytest
 
 from estimator_synth import adi, fused_model_cloud, model_cloud, random_pose, render_scene
 from taskpose.cloud import PointCloud
-from taskpose.estimators import PoseEstimate, get_estimator
+from taskpose.estimators import PoseEstimate, estimator_class, get_estimator
+from taskpose.estimators.base import builtin_estimators
+from taskpose.estimators.stage import CorrespondenceEstimator
 from taskpose.se3 import is_rigid
 
-BUILTIN = ["ransac", "nnsr", "hg", "st", "gc", "si", "ppf", "fpfh"]
-EASY = ["ransac", "nnsr", "hg", "gc", "st", "si", "ppf", "fpfh"]
+BUILTIN = builtin_estimators()
+CORRESPONDENCE = [n for n in BUILTIN if issubclass(estimator_class(n), CorrespondenceEstimator)]
+EASY = BUILTIN  # this image's SHOT matches hold enough inliers for every method
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +48,7 @@ def test_contract_on_a_rendered_scene(name, part, fitted):
     assert r1.score == pytest.approx(r2.score, abs=1e-9)
     if name in EASY:  # this image's SHOT matches hold enough inliers for the grouping methods
         assert adi(r1.T_sensor_model, T, model.points[::3]) < 0.05 * diam
-    if name in BUILTIN[:6]:  # the shared verification ran, and never lowered the support of the method's pose
+    if name in CORRESPONDENCE:  # the shared verification ran, and never lowered the support of the method's pose
         assert r1.extras["verify_support"] >= r1.extras["verify_support_unverified"] > 0
     # no valid depth: a failed estimate with the reason, not an exception
     empty = est.estimate(PointCloud(np.zeros((100, 3))))
@@ -53,7 +56,7 @@ def test_contract_on_a_rendered_scene(name, part, fitted):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name,verify", [(n, True) for n in BUILTIN] + [(n, False) for n in BUILTIN[:6]])
+@pytest.mark.parametrize("name,verify", [(n, True) for n in BUILTIN] + [(n, False) for n in CORRESPONDENCE])
 def test_success_rate_and_empty_scenes(name, verify, part, fitted):
     """Regression floor of the success rate over 6 scenes; scores drop without the object.
 

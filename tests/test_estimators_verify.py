@@ -115,7 +115,15 @@ def test_model_to_scene_ratio_is_lowe_for_each_model_keypoint():
     np.testing.assert_allclose(ratio, d[np.arange(30), order[:, 0]] / d[np.arange(30), order[:, 1]], rtol=1e-9)
 
 
-@pytest.mark.parametrize("name", ["ransac", "nnsr", "hg", "st", "gc", "si"])
+def _correspondence_methods():
+    from taskpose.estimators import estimator_class
+    from taskpose.estimators.base import builtin_estimators
+    from taskpose.estimators.stage import CorrespondenceEstimator
+
+    return [n for n in builtin_estimators() if issubclass(estimator_class(n), CorrespondenceEstimator)]
+
+
+@pytest.mark.parametrize("name", _correspondence_methods())
 def test_verify_is_a_constructor_switch(name):
     from taskpose.estimators import get_estimator
 

@@ -23,7 +23,7 @@ from ..errors import InputError
 from ..inputs import check_name
 
 __all__ = ["PoseEstimate", "Estimator", "EstimationError", "get_estimator", "available_estimators",
-           "register_estimator", "estimator_class", "ENTRY_POINT_GROUP", "model_diameter"]
+           "builtin_estimators", "register_estimator", "estimator_class", "ENTRY_POINT_GROUP", "model_diameter"]
 
 ENTRY_POINT_GROUP = "taskpose.estimators"
 
@@ -223,6 +223,11 @@ def _entry_points() -> dict:
 def available_estimators() -> list[str]:
     """Names accepted by ``get_estimator``: built-ins, registered classes and plugins."""
     return sorted(set(_BUILTIN) | set(_REGISTERED) | set(_entry_points()))
+
+
+def builtin_estimators() -> list[str]:
+    """The names of the methods taskpose ships, in the paper's order (the contract tests run over them)."""
+    return list(_BUILTIN)
 
 
 def _load_spec(spec: str) -> type:

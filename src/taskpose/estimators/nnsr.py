@@ -57,9 +57,8 @@ class NnsrEstimator(CorrespondenceEstimator):
     direction : "model" or "scene", the query side of the ratio
     min_selected : int >= 3
     n_ransac : int ; d_ransac : float or None, metres (None = 2 x the keypoint voxel)
-    seed : int or None
-    verify : bool, the shared hypothesis verification against flips (``stage``, ``verify``); False = the method alone
-    voxel, keypoint_voxel, support_radius, max_correspondences, describe_fn, match_fn : the feature stage
+    **stage : the options every correspondence method shares (``stage.StageOptions``): seed, verify,
+        voxel, keypoint_voxel, support_radius, max_correspondences (default 3000), describe_fn, match_fn
 
     The score is the number of RANSAC inliers of the pose.
     """
@@ -67,22 +66,13 @@ class NnsrEstimator(CorrespondenceEstimator):
     name = "nnsr"
 
     def __init__(self, *, tau_nnsr: float = 0.9, direction: str = "model", min_selected: int = 3,
-                 n_ransac: int = 10000, d_ransac: float | None = None, seed: int | None = 0, verify: bool = True,
-                 voxel=None, keypoint_voxel=None, support_radius=None, max_correspondences: int | None = 3000,
-                 describe_fn=None, match_fn=None):
+                 n_ransac: int = 10000, d_ransac: float | None = None, **stage):
         self.tau_nnsr = tau_nnsr
         self.direction = direction
         self.min_selected = min_selected
         self.n_ransac = n_ransac
         self.d_ransac = d_ransac
-        self.seed = seed
-        self.verify = verify
-        self.voxel = voxel
-        self.keypoint_voxel = keypoint_voxel
-        self.support_radius = support_radius
-        self.max_correspondences = max_correspondences
-        self.describe_fn = describe_fn
-        self.match_fn = match_fn
+        self._init_stage(stage)  # seed, verify and the feature stage: StageOptions
 
     def _candidates(self, src, dst, corr, model_features, scene_features):
         """(src, dst, ratio) of the correspondences NNSR ranks."""

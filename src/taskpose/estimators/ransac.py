@@ -23,30 +23,19 @@ class RansacEstimator(CorrespondenceEstimator):
     n_ransac : int, maximum number of hypotheses (N_RANSAC)
     d_ransac : float or None, inlier distance in metres (d_RANSAC); None = 2 x the keypoint voxel
     confidence : float or None
-    seed : int or None
-    verify : bool, the shared hypothesis verification against flips (``stage``, ``verify``); False = the method alone
-    voxel, keypoint_voxel, support_radius, max_correspondences, describe_fn, match_fn :
-        the feature stage (see ``CorrespondenceEstimator``)
+    **stage : the options every correspondence method shares (``stage.StageOptions``): seed, verify,
+        voxel, keypoint_voxel, support_radius, max_correspondences (default 3000), describe_fn, match_fn
 
     The score is the number of inlier correspondences of the final pose.
     """
 
     name = "ransac"
 
-    def __init__(self, *, n_ransac: int = 2000, d_ransac: float | None = None, confidence: float | None = 0.999,
-                 seed: int | None = 0, verify: bool = True, voxel=None, keypoint_voxel=None, support_radius=None,
-                 max_correspondences: int | None = 3000, describe_fn=None, match_fn=None):
+    def __init__(self, *, n_ransac: int = 2000, d_ransac: float | None = None, confidence: float | None = 0.999, **stage):
         self.n_ransac = n_ransac
         self.d_ransac = d_ransac
         self.confidence = confidence
-        self.seed = seed
-        self.verify = verify
-        self.voxel = voxel
-        self.keypoint_voxel = keypoint_voxel
-        self.support_radius = support_radius
-        self.max_correspondences = max_correspondences
-        self.describe_fn = describe_fn
-        self.match_fn = match_fn
+        self._init_stage(stage)  # seed, verify and the feature stage: StageOptions
 
     def _group(self, src, dst, corr, model_features, scene_features, rng):
         d = self.d_ransac if self.d_ransac is not None else _resolution(self)

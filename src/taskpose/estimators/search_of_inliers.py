@@ -139,9 +139,8 @@ class SearchOfInliersEstimator(CorrespondenceEstimator):
     inlier_distance : float or None, metres, of the global vote; None = 5 x the
         voxel of the surface (CoViS: 5 x the resolution)
     ransac_iterations : int, hypotheses of the final fit
-    seed : int or None
-    verify : bool, the shared hypothesis verification against flips (``stage``, ``verify``); False = the method alone
-    voxel, keypoint_voxel, support_radius, max_correspondences, describe_fn, match_fn : the feature stage
+    **stage : the options every correspondence method shares (``stage.StageOptions``): seed, verify,
+        voxel, keypoint_voxel, support_radius, max_correspondences (default 3000), describe_fn, match_fn
 
     The score is the number of RANSAC inliers of the final pose.
     """
@@ -149,22 +148,13 @@ class SearchOfInliersEstimator(CorrespondenceEstimator):
     name = "si"
 
     def __init__(self, *, k: int = 250, similarity: float = 0.9, ratio_threshold: float = 0.8,
-                 inlier_distance: float | None = None, ransac_iterations: int = 1000, seed: int | None = 0,
-                 verify: bool = True, voxel=None, keypoint_voxel=None, support_radius=None,
-                 max_correspondences: int | None = 3000, describe_fn=None, match_fn=None):
+                 inlier_distance: float | None = None, ransac_iterations: int = 1000, **stage):
         self.k = k
         self.similarity = similarity
         self.ratio_threshold = ratio_threshold
         self.inlier_distance = inlier_distance
         self.ransac_iterations = ransac_iterations
-        self.seed = seed
-        self.verify = verify
-        self.voxel = voxel
-        self.keypoint_voxel = keypoint_voxel
-        self.support_radius = support_radius
-        self.max_correspondences = max_correspondences
-        self.describe_fn = describe_fn
-        self.match_fn = match_fn
+        self._init_stage(stage)  # seed, verify and the feature stage: StageOptions
 
     def scores(self, src, dst, corr, model_features, scene_features) -> np.ndarray:
         """The combined score s(c) in [0, 1] of every correspondence, (N,)."""

@@ -7,7 +7,7 @@ import numpy as np
 from .base import EstimationError
 from .kabsch import residuals, rigid_fit
 from .ransac import _resolution
-from .stage import CorrespondenceEstimator
+from .stage import CorrespondenceEstimator, StageOptions
 
 __all__ = ["SpectralEstimator", "rigidity_affinity", "principal_eigenvector", "spectral_select"]
 
@@ -126,9 +126,9 @@ class SpectralEstimator(CorrespondenceEstimator):
     Parameters
     ----------
     min_affinity : float in (0, 1), affinities below it are set to zero
-    seed : int or None (unused; deterministic)
-    verify : bool, the shared hypothesis verification against flips (``stage``, ``verify``); False = the method alone
-    voxel, keypoint_voxel, support_radius, max_correspondences, describe_fn, match_fn : the feature stage
+    **stage : the options every correspondence method shares (``stage.StageOptions``): seed, verify,
+        voxel, keypoint_voxel, support_radius, max_correspondences (default 2000), describe_fn, match_fn
+        (seed unused: the method is deterministic)
 
     The score is the number of accepted correspondences within the default
     distance threshold (2 x the keypoint voxel) of the pose.
@@ -136,17 +136,13 @@ class SpectralEstimator(CorrespondenceEstimator):
 
     name = "st"
 
-    def __init__(self, *, min_affinity: float = 0.9, seed: int | None = 0, verify: bool = True, voxel=None, keypoint_voxel=None,
-                 support_radius=None, max_correspondences: int | None = 2000, describe_fn=None, match_fn=None):
+    # 2000 correspondences at most, where the others keep 3000: the affinity matrix is quadratic in
+    # them. Kept as this method's default so that its results do not change.
+    default_options = StageOptions(max_correspondences=2000)
+
+    def __init__(self, *, min_affinity: float = 0.9, **stage):
         self.min_affinity = min_affinity
-        self.seed = seed
-        self.verify = verify
-        self.voxel = voxel
-        self.keypoint_voxel = keypoint_voxel
-        self.support_radius = support_radius
-        self.max_correspondences = max_correspondences
-        self.describe_fn = describe_fn
-        self.match_fn = match_fn
+        self._init_stage(stage)  # seed, verify and the feature stage: StageOptions
 
     def _group(self, src, dst, corr, model_features, scene_features, rng):
         dmax = float(np.max(corr.distance)) if len(corr) else 0.0

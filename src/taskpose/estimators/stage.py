@@ -20,8 +20,10 @@ method as its source describes it. Verification runs in ``estimate`` and
 """
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -29,7 +31,39 @@ from ..cloud import PointCloud
 from ..features.correspondences import Correspondences
 from .base import EstimationError, Estimator, PoseEstimate
 
-__all__ = ["CorrespondenceEstimator", "describe", "match_features", "stage_defaults"]
+__all__ = ["CorrespondenceEstimator", "StageOptions", "describe", "match_features", "stage_defaults"]
+
+
+@dataclasses.dataclass(frozen=True)
+class StageOptions:
+    """The options every correspondence method shares: the feature stage, the verification, the seed.
+
+    Each method takes them by keyword beside its own parameters (``get_estimator("gc",
+    gc_threshold=8, voxel=0.001)``) and keeps them in ``options``; they read as attributes
+    of the estimator too (``est.voxel``).
+
+    Attributes
+    ----------
+    seed : int or None, seed of the method's random choices (same seed, same result)
+    verify : bool, the shared hypothesis verification against flips (``verify``); False = the method alone
+    voxel, keypoint_voxel, support_radius : float or None, metres (None = scaled to the object,
+        see ``stage_defaults``)
+    max_correspondences : int or None, keep at most this many, best descriptor distance first
+        (bounds the quadratic methods)
+    describe_fn, match_fn : replacements for ``taskpose.features.describe_cloud`` / ``match``
+    """
+
+    seed: int | None = 0
+    verify: bool = True
+    voxel: float | None = None
+    keypoint_voxel: float | None = None
+    support_radius: float | None = None
+    max_correspondences: int | None = 3000
+    describe_fn: Callable | None = None
+    match_fn: Callable | None = None
+
+
+_STAGE_FIELDS = tuple(f.name for f in dataclasses.fields(StageOptions))
 
 
 def stage_defaults(diameter: float, model_points: np.ndarray | None = None) -> dict:
@@ -42,12 +76,8 @@ def stage_defaults(diameter: float, model_points: np.ndarray | None = None) -> d
     bounding-box diagonal of the model (the paper).
     """
     if model_points is not None:
-        try:
-            from ..features import default_support_radius
-            radius = float(default_support_radius(model_points))
-        except ImportError:
-            ext = np.ptp(np.asarray(model_points), axis=0)
-            radius = 0.125 * float(np.linalg.norm(ext))  # axis-aligned box as the stand-in
+        from ..features import default_support_radius
+        radius = float(default_support_radius(model_points))
     else:
         radius = 0.125 * diameter
     return {"voxel": diameter / 100.0, "keypoint_voxel": diameter / 30.0, "support_radius": radius}
@@ -89,19 +119,15 @@ def match_features(scene_features, model_features, match_fn=None) -> Corresponde
 class CorrespondenceEstimator(Estimator):
     """Base of the methods that group descriptor correspondences (ransac, nnsr, hg, st, gc, si).
 
-    Subclasses take the stage parameters below in their own ``__init__`` and
-    implement ``_group(src, dst, corr, model_features, scene_features, rng)``
-    returning ``(T_sensor_model, score, extras)``; ``src`` are the model
-    keypoints (M, 3) and ``dst`` the scene keypoints (M, 3) of the M
-    correspondences ``corr``.
-
-    Stage parameters (None = scaled to the object, see ``stage_defaults``)
-    ----------------------------------------------------------------------
-    voxel, keypoint_voxel, support_radius : float, metres
-    max_correspondences : keep at most this many, best descriptor distance first
-        (bounds the quadratic methods; the same cut for every method)
-    describe_fn, match_fn : replacements for ``taskpose.features.describe_cloud`` / ``match``
+    Subclasses take their own parameters explicitly in a keyword-only ``__init__``, and the
+    shared ones (``StageOptions``) as ``**stage`` handed to ``_init_stage``; they implement
+    ``_group(src, dst, corr, model_features, scene_features, rng)`` returning
+    ``(T_sensor_model, score, extras)``; ``src`` are the model keypoints (M, 3) and ``dst``
+    the scene keypoints (M, 3) of the M correspondences ``corr``. ``get_params`` lists both.
     """
+
+    #: The method's defaults of the shared options (``_init_stage``).
+    default_options = StageOptions()
 
     min_correspondences = 3
     #: verification: keypoints explained within this many keypoint voxels (independent
@@ -109,6 +135,14 @@ class CorrespondenceEstimator(Estimator):
     verify_distance_factor = 1.0
     #: verification: at most this many of a method's hypotheses are scored (with their flips)
     verify_max_hypotheses = 5
+
+    def _init_stage(self, stage: dict) -> None:
+        """Keep the shared options given by keyword over the method's defaults (TypeError on an unknown name)."""
+        self.options = dataclasses.replace(self.default_options, **stage)
+
+    def get_params(self) -> dict:
+        """The method's own constructor arguments, then the shared options (``StageOptions``)."""
+        return {**super().get_params(), **{k: getattr(self.options, k) for k in _STAGE_FIELDS}}
 
     def _stage(self) -> dict:
         d = stage_defaults(self.diameter_, self._model_points)
@@ -224,3 +258,11 @@ class CorrespondenceEstimator(Estimator):
 
     def _group(self, src, dst, corr, model_features, scene_features, rng):  # pragma: no cover - abstract
         raise NotImplementedError
+
+
+def _option(name: str) -> property:
+    return property(lambda self: getattr(self.options, name), doc=f"``options.{name}`` (``StageOptions``)")
+
+
+for _name in _STAGE_FIELDS:  # est.voxel reads est.options.voxel
+    setattr(CorrespondenceEstimator, _name, _option(_name))
