@@ -5,7 +5,7 @@ import numba
 import numpy as np
 
 from .base import EstimationError
-from .kabsch import ransac_rigid
+from .kabsch import best_group_fit
 from .ransac import _resolution
 from .stage import CorrespondenceEstimator
 
@@ -90,29 +90,20 @@ class GeometricConsistencyEstimator(CorrespondenceEstimator):
     ----------
     gc_size : float or None, consistency threshold tau_GC in metres; None = 2 x the keypoint voxel
     gc_threshold : int, minimum cluster size (a cluster needs more members than this)
-    seed : int or None, RANSAC seed
-    verify : bool, the shared hypothesis verification against flips (``stage``, ``verify``); False = the method alone
-    voxel, keypoint_voxel, support_radius, max_correspondences, describe_fn, match_fn : the feature stage
+    **stage : the options every correspondence method shares (``stage.StageOptions``): seed, verify,
+        voxel, keypoint_voxel, support_radius, max_correspondences (default 3000), describe_fn, match_fn
+        (seed: of the RANSAC)
 
     The score is the number of RANSAC inliers of the chosen cluster.
     """
 
     name = "gc"
 
-    def __init__(self, *, gc_size: float | None = None, gc_threshold: int = 5, ransac_iterations: int = 10000,
-                 seed: int | None = 0, verify: bool = True, voxel=None, keypoint_voxel=None, support_radius=None,
-                 max_correspondences: int | None = 3000, describe_fn=None, match_fn=None):
+    def __init__(self, *, gc_size: float | None = None, gc_threshold: int = 5, ransac_iterations: int = 10000, **stage):
         self.gc_size = gc_size
         self.gc_threshold = gc_threshold
         self.ransac_iterations = ransac_iterations
-        self.seed = seed
-        self.verify = verify
-        self.voxel = voxel
-        self.keypoint_voxel = keypoint_voxel
-        self.support_radius = support_radius
-        self.max_correspondences = max_correspondences
-        self.describe_fn = describe_fn
-        self.match_fn = match_fn
+        self._init_stage(stage)  # seed, verify and the feature stage: StageOptions
 
     def _group(self, src, dst, corr, model_features, scene_features, rng):
         size = self.gc_size if self.gc_size is not None else _resolution(self)
@@ -120,19 +111,10 @@ class GeometricConsistencyEstimator(CorrespondenceEstimator):
         clusters = gc_clusters(src[order], dst[order], size, self.gc_threshold)
         if not clusters:
             raise EstimationError(f"no cluster of more than {self.gc_threshold} consistent correspondences")
-        best, others = None, []
-        for c in clusters:
-            idx = order[c]
-            res = ransac_rigid(src[idx], dst[idx], size, max_iterations=int(self.ransac_iterations), rng=rng,
-                               confidence=0.999)
-            if res.T is None:
-                continue
-            others.append((res.n_inliers, res.T))
-            if best is None or res.n_inliers > best[1].n_inliers:
-                best = (idx, res)
-        if best is None:
+        groups = [order[c] for c in clusters]
+        k, res, others = best_group_fit(groups, src, dst, size, max_iterations=self.ransac_iterations, rng=rng)
+        if res is None:
             raise EstimationError("RANSAC failed on every cluster")
-        idx, res = best
-        others = [T for _, T in sorted(others, key=lambda x: -x[0]) if T is not res.T]
+        idx = groups[k]
         return res.T, float(res.n_inliers), {"n_clusters": len(clusters), "cluster_size": int(len(idx)),
                                               "n_inliers": res.n_inliers, "hypotheses": others}

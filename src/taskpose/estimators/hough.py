@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .base import EstimationError
-from .kabsch import ransac_rigid
+from .kabsch import best_group_fit
 from .ransac import _resolution
 from .stage import CorrespondenceEstimator
 
@@ -152,9 +152,8 @@ class HoughEstimator(CorrespondenceEstimator):
     relative_threshold : float in (0, 1]
     interpolate : bool, trilinear votes (PCL's use_interpolation)
     max_peaks : int
-    seed : int or None
-    verify : bool, the shared hypothesis verification against flips (``stage``, ``verify``); False = the method alone
-    voxel, keypoint_voxel, support_radius, max_correspondences, describe_fn, match_fn : the feature stage
+    **stage : the options every correspondence method shares (``stage.StageOptions``): seed, verify,
+        voxel, keypoint_voxel, support_radius, max_correspondences (default 3000), describe_fn, match_fn
 
     The score is the number of RANSAC inliers of the chosen peak.
     """
@@ -162,22 +161,13 @@ class HoughEstimator(CorrespondenceEstimator):
     name = "hg"
 
     def __init__(self, *, bin_size: float | None = None, relative_threshold: float = 0.5, interpolate: bool = True,
-                 max_peaks: int = 10, ransac_iterations: int = 10000, seed: int | None = 0, verify: bool = True, voxel=None,
-                 keypoint_voxel=None, support_radius=None, max_correspondences: int | None = 3000,
-                 describe_fn=None, match_fn=None):
+                 max_peaks: int = 10, ransac_iterations: int = 10000, **stage):
         self.bin_size = bin_size
         self.relative_threshold = relative_threshold
         self.interpolate = interpolate
         self.max_peaks = max_peaks
         self.ransac_iterations = ransac_iterations
-        self.seed = seed
-        self.verify = verify
-        self.voxel = voxel
-        self.keypoint_voxel = keypoint_voxel
-        self.support_radius = support_radius
-        self.max_correspondences = max_correspondences
-        self.describe_fn = describe_fn
-        self.match_fn = match_fn
+        self._init_stage(stage)  # seed, verify and the feature stage: StageOptions
 
     def _fit_method(self) -> None:
         f = self.model_features_
@@ -199,21 +189,12 @@ class HoughEstimator(CorrespondenceEstimator):
         if not peaks:
             raise EstimationError("no Hough peak")
         peaks.sort(key=lambda p: -p[0])
-        best, others = None, []
-        for value, voters in peaks[:self.max_peaks]:
-            idx = ok[voters]
-            if len(idx) < 3:
-                continue
-            res = ransac_rigid(src[idx], dst[idx], b, max_iterations=int(self.ransac_iterations), rng=rng,
-                               confidence=0.999)
-            if res.T is None:
-                continue
-            others.append((res.n_inliers, res.T))
-            if best is None or res.n_inliers > best[2].n_inliers:
-                best = (value, idx, res)
-        if best is None:
+        tried = [(value, idx) for value, idx in ((v, ok[voters]) for v, voters in peaks[:self.max_peaks])
+                 if len(idx) >= 3]
+        k, res, others = best_group_fit([idx for _, idx in tried], src, dst, b, max_iterations=self.ransac_iterations,
+                                        rng=rng)
+        if res is None:
             raise EstimationError("no Hough peak with 3 voters")
-        value, idx, res = best
-        others = [T for _, T in sorted(others, key=lambda x: -x[0]) if T is not res.T]
+        value, idx = tried[k]
         return res.T, float(res.n_inliers), {"n_peaks": len(peaks), "peak_votes": value, "n_voters": int(len(idx)),
                                               "n_inliers": res.n_inliers, "hypotheses": others}

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-__all__ = ["rigid_fit", "rigid_fit_batch", "RansacResult", "ransac_rigid", "residuals", "score_hypotheses",
+__all__ = ["rigid_fit", "rigid_fit_batch", "RansacResult", "ransac_rigid", "best_group_fit", "residuals", "score_hypotheses",
            "alignment_votes"]
 
 
@@ -140,6 +140,36 @@ class RansacResult:
     @property
     def n_inliers(self) -> int:
         return int(self.inliers.sum())
+
+
+def best_group_fit(groups, src, dst, threshold: float, *, max_iterations: int, rng):
+    """``ransac_rigid`` (confidence 0.999) on each group of correspondences in turn; the best fit.
+
+    Parameters
+    ----------
+    groups : sequence of index arrays into ``src``/``dst`` (clusters, Hough peaks), in the order tried
+    src, dst : (M, 3) float, model and scene points of the correspondences
+    threshold : float, inlier distance (metres); max_iterations, rng : of each RANSAC
+
+    Returns
+    -------
+    k : position in ``groups`` of the group whose fit has the most inliers (the first of equals),
+        None when no group gives a pose
+    res : its RansacResult (None with k)
+    others : list of (4, 4), the other groups' poses, most inliers first
+    """
+    best_k, best, fits = None, None, []
+    for k, idx in enumerate(groups):
+        res = ransac_rigid(src[idx], dst[idx], threshold, max_iterations=int(max_iterations), rng=rng,
+                           confidence=0.999)
+        if res.T is None:
+            continue
+        fits.append((res.n_inliers, res.T))
+        if best is None or res.n_inliers > best.n_inliers:
+            best_k, best = k, res
+    if best is None:
+        return None, None, []
+    return best_k, best, [T for _, T in sorted(fits, key=lambda x: -x[0]) if T is not best.T]
 
 
 def ransac_rigid(src, dst, threshold: float, *, max_iterations: int = 1000, rng=None,
