@@ -584,7 +584,7 @@ class DaskExecutor(Executor):
         dead worker are recomputed by the scheduler itself
     """
 
-    task_overhead_s = 0.01  # prior; measured 5-15 ms per chunk on a 2-worker LocalCluster
+    task_overhead_s = 0.01  # prior: a few scheduler round trips (benchmarks/bench_parallel.py measures them)
 
     def __init__(self, scheduler: str, retries: int = 2):
         with _quiet_dask():

@@ -16,10 +16,10 @@ def _one_thread():
     """Run Open3D on one thread, then restore its thread count.
 
     With more threads Open3D's parallel sums (RANSAC's and ICP's fitness and
-    normal equations) change the pose's last bits from run to run (4e-16 on
-    the test scenes); on one thread a seed gives the same pose bit for bit,
-    in one process and across processes (tests/test_hostile_inputs.py), at no
-    measured cost in time: ``run_estimation`` parallelises over images.
+    normal equations) change the pose's last bits from run to run; on one
+    thread a seed gives the same pose bit for bit, in one process and across
+    processes (tests/test_hostile_inputs.py), and nothing is lost:
+    ``run_estimation`` parallelises over images.
     """
     import open3d as o3d
 

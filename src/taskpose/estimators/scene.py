@@ -80,7 +80,7 @@ def fit_support_plane(points, *, distance: float = 0.003, iterations: int = 300,
 
     Open3D ``segment_plane`` (Fischler & Bolles 1981 with 3-point hypotheses)
     on at most ``sample_points`` random points (the plane has most of the
-    image's points, so a subsample finds it as well, ten times faster), then
+    image's points, so a subsample finds it as well, at a fraction of the cost), then
     the total-least-squares plane (SVD) of every point within ``distance``, and
     once more of those within ``distance / 2``.
 

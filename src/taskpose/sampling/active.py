@@ -82,7 +82,7 @@ class ActiveDesign:
     3 %), so the larger share, which keeps the samples' density positive everywhere, stays; a
     warm start of 200 with batches of 50 did no better than 300 with 100 at 1,100 attempts
     (within 2 %), at twice the refits. Between two batches the refit and the choice take
-    0.5-3.4 s at N = 1,000-10,000 on a loaded 2-core machine (``benchmarks/bench_active.py``).
+    seconds, growing with N (``benchmarks/bench_active.py`` measures them).
     """
 
     warm_start: int = 300

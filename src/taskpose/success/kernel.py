@@ -49,8 +49,9 @@ are binned on a grid over the two most local scaled axes, successes and
 failures apart, and sorted along a third, so each query visits only the
 samples within a scaled (Mahalanobis) distance ``radius`` of it; pairs beyond
 the radius are dropped. Dropping kernel mass W_drop moves p by at most
-W_drop / (W_in + W_drop). Where the samples' density is locally uniform (they
-are drawn uniformly within the task's limits), that share is the Gaussian
+W_drop / (W_in + W_drop). Where the samples' density is locally uniform (nearly
+so within a query's radius: the sampling designs, ``taskpose.sampling.procedure``,
+draw from smooth densities over the task's limits), that share is the Gaussian
 tail P(χ²_d > r²) / P(χ²_d <= r²) over the d local axes, largest at d = 6;
 :func:`radius_for_budget` inverts it (r = 4.74 for a share of 1e-3; the model
 takes a margin for sparse neighbourhoods, see ``SuccessModel``). The
@@ -220,6 +221,7 @@ def _rot_factor(d, h, mode, coef):
 
 @nb.njit(inline="always", **_NB)
 def _acc7(Z, lo, hi, z0, z1, z2, z3, z4, z5):
+    # Deliberate specialisation: six plain axes unrolled by hand, no loop over axes, so the inner loop vectorises
     s = 0.0
     g0 = 0.0
     g1 = 0.0
@@ -277,6 +279,7 @@ def _loo_plain(Z, npos, rows, out):
 
 @nb.njit(inline="always", **_NB)
 def _acc2(Z, lo, hi, z0, z1, z2, z3, z4, z5):
+    # _acc7 without the derivatives: prediction does not pay for them (a loop of its own, deliberately)
     s = 0.0
     s2 = 0.0
     for j in range(lo, hi):
@@ -395,6 +398,7 @@ def _wrap_axis(dr, e, f, pq, pinv, inv, tt, kk, c, ck, c3k, cpk, form):
 
 @nb.njit(inline="always", **_NB)
 def _acc7w(Z, R, E, F, lo, hi, skip, z0, z1, z2, x, pq, pinv, cst, form):
+    # _acc7 with the rotations' periodic copies: apart, deliberately, so the plain kernels carry none of them
     s = 0.0
     g0 = 0.0
     g1 = 0.0
@@ -446,6 +450,7 @@ def _loo_wrapped(Z, R, E, F, npos, rows, cst, form, out):
         x = (R[0, i], R[1, i], R[2, i])     # tuples: no allocation per row in the threads
         pq = (F[0, i], F[1, i], F[2, i])
         pinv = (E[0, i], E[1, i], E[2, i])
+        # one call per form with the form a literal: numba compiles _wrap_axis for each, without a branch per pair
         if form == 2:
             a = _acc7w(Z, R, E, F, 0, npos, i, z0, z1, z2, x, pq, pinv, cst, 2)
             b = _acc7w(Z, R, E, F, npos, n, i, z0, z1, z2, x, pq, pinv, cst, 2)
@@ -465,6 +470,7 @@ def _loo_wrapped(Z, R, E, F, npos, rows, cst, form, out):
 
 @nb.njit(inline="always", **_NB)
 def _acc2w(Z, R, E, F, lo, hi, z0, z1, z2, x, pq, pinv, cst, form):
+    # _acc7w without the derivatives, as _acc2 is _acc7's: prediction does not pay for them
     s = 0.0
     s2 = 0.0
     x3, x4, x5 = x[0], x[1], x[2]
@@ -494,6 +500,7 @@ def _predict_wrapped(Zq, Rq, Eq, Fq, Z, R, E, F, npos, cst, form, out):
         x = (Rq[0, i], Rq[1, i], Rq[2, i])
         pq = (Fq[0, i], Fq[1, i], Fq[2, i])
         pinv = (Eq[0, i], Eq[1, i], Eq[2, i])
+        # one call per form with the form a literal (see _loo_wrapped)
         if form == 2:
             sp, sp2 = _acc2w(Z, R, E, F, 0, npos, z0, z1, z2, x, pq, pinv, cst, 2)
             sn, sn2 = _acc2w(Z, R, E, F, npos, n, z0, z1, z2, x, pq, pinv, cst, 2)
@@ -723,6 +730,7 @@ def _loc7(Z, lo, hi, skip, z0, z1, z2, z3, z4, z5, r2):
 
 @nb.njit(inline="always", **_NB)
 def _loc3(Z, lo, hi, z0, z1, z2, z3, z4, z5, r2):
+    # _acc2 with the cut-off and a count of the kept pairs; apart, deliberately, so the exact kernels carry no mask
     s = 0.0
     s2 = 0.0
     cnt = 0.0

@@ -166,11 +166,10 @@ class SuccessModel:
         is the 6-D χ² tail beyond the radius (:func:`kernel.radius_for_budget`).
         The radius makes the expected share 1 % of the budget (5.75 for 1e-3):
         where a query's neighbourhood is sparse its kept mass is a handful of
-        samples and the share scatters around its expectation (2,000 samples
-        in 6-D at h = 0.1 x range, about one effective sample per query: with
-        the tail at 1e-3, 2.4 % of 3,000 queries moved by more than 1e-3, at
-        most 1e-2; with it at 1e-5, at most 1.4e-4). The fit measures the real
-        effect on 500 samples against exact sums (``cutoff_effect_``).
+        samples and the share scatters around its expectation, so the
+        expectation is kept well below the budget. The fit measures the real
+        effect on 500 samples against exact sums (``cutoff_effect_``;
+        ``benchmarks/bench_success.py`` prints it for large fits).
     max_iter : int
         L-BFGS-B iterations of the bandwidth search.
     loo_subsample : None or int
