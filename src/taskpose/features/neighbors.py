@@ -3,9 +3,9 @@
 A uniform grid of cells of edge R over the points, sorted by cell key; each
 centre scans the 3 x 3 rows of cells around its own, each row one contiguous
 key range found by binary search. Compiled with numba and parallel over
-centres; on the 50k-point surfaces of the benchmark it is several times faster
-than scipy's ``cKDTree.query_ball_point``, whose Python lists dominate at a few
-hundred neighbours per centre. Results are the same set (inclusive radius).
+centres, so that no Python list is built per centre (scipy's
+``cKDTree.query_ball_point`` builds one, and at a few hundred neighbours per
+centre those lists dominate its time). Results are the same set (inclusive radius).
 """
 from __future__ import annotations
 
@@ -59,12 +59,13 @@ class RadiusGrid:
         centres = np.ascontiguousarray(centres, dtype=np.float64)
         counts = np.zeros(len(centres), dtype=np.int64)
         args = (self.sorted_points, self.keys, self.origin, self.radius, self.dims, centres)
-        with quiet_threading_warning():
-            _count(*args, counts)
         indptr = np.zeros(len(centres) + 1, dtype=np.int64)
+        nothing = np.empty(0, dtype=np.int64)
+        with quiet_threading_warning():
+            _scan(*args, False, indptr, self.order, counts, nothing)
         np.cumsum(counts, out=indptr[1:])
         indices = np.empty(int(indptr[-1]), dtype=np.int64)
-        _fill(*args, indptr, self.order, indices)
+        _scan(*args, True, indptr, self.order, counts, indices)
         return indptr, indices
 
 
@@ -92,7 +93,13 @@ def _row_ranges(keys, origin, h, dims, cx, cy, cz, ranges):
 
 
 @numba.njit(parallel=True, cache=True)
-def _count(sp, keys, origin, h, dims, centres, counts):
+def _scan(sp, keys, origin, h, dims, centres, fill, indptr, order, counts, out):
+    """The points within ``h`` of each centre: counted into ``counts[k]``, and with ``fill``
+    also written (their original indices, ``order``) into ``out[indptr[k]:]``.
+
+    Run twice, to count and then to fill: the counts size the CSR arrays, so that each
+    centre writes its own slice in parallel.
+    """
     r2 = h * h
     for k in prange(centres.shape[0]):
         ranges = np.empty((9, 2), dtype=np.int64)
@@ -105,26 +112,10 @@ def _count(sp, keys, origin, h, dims, centres, counts):
                 dy = sp[i, 1] - cy
                 dz = sp[i, 2] - cz
                 if dx * dx + dy * dy + dz * dz <= r2:
+                    if fill:
+                        out[indptr[k] + c] = order[i]
                     c += 1
         counts[k] = c
-
-
-@numba.njit(parallel=True, cache=True)
-def _fill(sp, keys, origin, h, dims, centres, indptr, order, out):
-    r2 = h * h
-    for k in prange(centres.shape[0]):
-        ranges = np.empty((9, 2), dtype=np.int64)
-        cx, cy, cz = centres[k, 0], centres[k, 1], centres[k, 2]
-        n = _row_ranges(keys, origin, h, dims, cx, cy, cz, ranges)
-        w = indptr[k]
-        for q in range(n):
-            for i in range(ranges[q, 0], ranges[q, 1]):
-                dx = sp[i, 0] - cx
-                dy = sp[i, 1] - cy
-                dz = sp[i, 2] - cz
-                if dx * dx + dy * dy + dz * dz <= r2:
-                    out[w] = order[i]
-                    w += 1
 
 
 def _kdtree_neighbors(points, centres, radius):

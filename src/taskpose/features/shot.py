@@ -178,6 +178,25 @@ def _local_rf(points, cx, cy, cz, nb, radius, rf):
 
 
 @numba.njit(cache=True, inline="always")
+def _two_bins(v, upper, centre, width):
+    """A value's linear split between its bin and the neighbouring one along the radius or the elevation.
+
+    ``upper``: ``v`` is in the upper of the two bins, whose centre is ``centre``; ``width`` is a
+    bin's width. Returns ``(own weight, neighbour weight, side)``: side -1 when the neighbour is
+    the lower bin, +1 the upper, 0 none (``v`` beyond its bin's centre, away from the other bin).
+    PCL's interpolateSingleChannel, written once for both axes.
+    """
+    d = (v - centre) / width
+    if upper:
+        if v > centre:
+            return 1.0 - d, 0.0, 0
+        return 1.0 + d, -d, -1
+    if v < centre:
+        return 1.0 + d, 0.0, 0
+    return 1.0 - d, d, 1
+
+
+@numba.njit(cache=True, inline="always")
 def _vote(hist, base, nbins, bd, desc, self_w, r_vol, r_w, i_vol, i_w, a_vol, a_w):
     """One neighbour's votes in one channel (PCL interpolateSingleChannel's bin arithmetic)."""
     step = int(math.floor(bd + 0.5))
@@ -258,46 +277,18 @@ def _shot_kernel(points, normals, lab, centres, centre_lab, indptr, nb, radius, 
             desc += 2 if distance > r12 else 0
 
             self_w = 0.0
-            # radial
-            r_vol = -1
-            r_w = 0.0
-            if distance > r12:
-                rd = (distance - r34) / r12
-                if distance > r34:
-                    self_w += 1.0 - rd
-                else:
-                    self_w += 1.0 + rd
-                    r_vol = desc - 2
-                    r_w = -rd
-            else:
-                rd = (distance - r14) / r12
-                if distance < r14:
-                    self_w += 1.0 + rd
-                else:
-                    self_w += 1.0 - rd
-                    r_vol = desc + 2
-                    r_w = rd
-            # elevation
-            i_vol = -1
-            i_w = 0.0
+            # radial: the outer shell's neighbour is the inner one (desc - 2), and back
+            upper = distance > r12
+            own, r_w, side = _two_bins(distance, upper, r34 if upper else r14, r12)
+            self_w += own
+            r_vol = desc + 2 * side if side != 0 else -1
+            # elevation: the lower half's neighbour is the upper one (desc + 1), and back
             inc_cos = min(1.0, max(-1.0, z / distance))
             inc = math.acos(inc_cos)
-            if inc > _RAD_90 or (abs(inc - _RAD_90) < 1e-30 and z <= 0):
-                idist = (inc - _RAD_135) / _RAD_90
-                if inc > _RAD_135:
-                    self_w += 1.0 - idist
-                else:
-                    self_w += 1.0 + idist
-                    i_vol = desc + 1
-                    i_w = -idist
-            else:
-                idist = (inc - _RAD_45) / _RAD_90
-                if inc < _RAD_45:
-                    self_w += 1.0 + idist
-                else:
-                    self_w += 1.0 - idist
-                    i_vol = desc - 1
-                    i_w = idist
+            upper = inc > _RAD_90 or (abs(inc - _RAD_90) < 1e-30 and z <= 0)
+            own, i_w, side = _two_bins(inc, upper, _RAD_135 if upper else _RAD_45, _RAD_90)
+            self_w += own
+            i_vol = desc - side if side != 0 else -1
             # azimuth
             a_vol = -1
             a_w = 0.0

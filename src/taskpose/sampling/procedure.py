@@ -182,6 +182,11 @@ def _force(outcome, stage: str) -> float:
     return value
 
 
+def _first_failed(*checks) -> str:
+    """The reason of the first ``(failed, reason)`` check that failed, in the procedure's order; "" if none."""
+    return next((reason for failed, reason in checks if failed), "")
+
+
 def run_attempt(setup: Setup, T_marker_grasp, theta, rng, *, index: int = 0, seed: int = 0) -> Attempt:
     """One pass of Algorithm 1's loop body at displacement ``theta``.
 
@@ -223,12 +228,10 @@ def run_attempt(setup: Setup, T_marker_grasp, theta, rng, *, index: int = 0, see
         out = setup.grasp_object(T_cmd)                               # GraspObject
         forces["grasp"] = _force(out, "grasp")
         # SuccessfulGrasp: force limit, collision, the part still in the gripper
-        if forces["grasp"] > task.f_max["grasp"]:
-            return failure("force_over_limit:grasp")
-        if out.collision:
-            return failure("collision:grasp")
-        if out.dropped:
-            return failure("dropped")
+        reason = _first_failed((forces["grasp"] > task.f_max["grasp"], "force_over_limit:grasp"),
+                               (out.collision, "collision:grasp"), (out.dropped, "dropped"))
+        if reason:
+            return failure(reason)
         check = setup.successful_grasp()
         if not check.ok:
             return failure(check.reason or "grasp_failed")
@@ -236,14 +239,11 @@ def run_attempt(setup: Setup, T_marker_grasp, theta, rng, *, index: int = 0, see
         out = setup.install_object()                                  # InstallObject
         forces["carry"] = _force(out, "carry")
         forces["install"] = _force(out, "install")
-        if forces["carry"] > task.f_max["carry"]:
-            return failure("force_over_limit:carry")
-        if out.dropped:
-            return failure("dropped")
-        if out.collision:
-            return failure("collision:install")
-        if forces["install"] > task.f_max["install"]:
-            return failure("force_over_limit:install")
+        reason = _first_failed((forces["carry"] > task.f_max["carry"], "force_over_limit:carry"),
+                               (out.dropped, "dropped"), (out.collision, "collision:install"),
+                               (forces["install"] > task.f_max["install"], "force_over_limit:install"))
+        if reason:
+            return failure(reason)
 
         if task.criterion == "in_container":                          # SuccessfulInstall
             inside = setup.part_in_container()
