@@ -256,7 +256,7 @@ def test_log_header_and_metadata(tmp_path):
 
 
 def test_samples_reader_takes_the_valid_rows(tmp_path):
-    samples_mod = pytest.importorskip("taskpose.samples")
+    import taskpose.samples as samples_mod  # an ImportError here is a failure, not a skip
     log = collect_samples(TASK1, 10, tmp_path / "s.csv", setup="scripted", progress=False,
                           setup_options={"script": ("success", "marker_not_seen", "pose_off")})
     s = samples_mod.read_samples(tmp_path / "s.csv")

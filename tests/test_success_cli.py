@@ -97,3 +97,18 @@ def test_demo_writes_model_plot_and_samples(tmp_path):
     np.testing.assert_array_equal(again.bandwidth_, result["bandwidth"])
     assert again.metadata_["diagnostics"]["loo_brier"] < 0.25
     assert any("LOO log-likelihood" in line for line in lines)
+
+
+def test_fit_sample_file_is_what_the_command_saves(files, tmp_path):
+    from taskpose.success.fitting import fit_sample_file
+
+    root, _ = files
+    told = []
+    model = fit_sample_file(root / "s.csv", task="task3", seed=3, log=told.append)
+    assert main(["fit", str(root / "s.csv"), "-o", str(tmp_path / "m.npz"), "--task", "task3", "--seed", "3"]) == 0
+    saved = SuccessModel.load(tmp_path / "m.npz")
+    np.testing.assert_array_equal(model.bandwidth_, saved.bandwidth_)
+    same = ("sample_sha256", "task", "task_sha256", "task_sampling_sha256", "setup", "seed", "design")
+    assert {k: model.metadata_[k] for k in same} == {k: saved.metadata_[k] for k in same}
+    assert model.metadata_["diagnostics"]["loo_brier"] == saved.metadata_["diagnostics"]["loo_brier"]
+    assert told == [f"600 samples ({int(model.y_.sum())} successes) from {root / 's.csv'}"]
