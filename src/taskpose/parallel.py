@@ -550,6 +550,17 @@ _DASK_WORKER_CONFIG = {"distributed.worker.profile.enabled": False,
                        "distributed.worker.memory.monitor-interval": "1s"}
 
 
+def _start_dask_worker() -> None:
+    """A Dask worker's start-up (``_dask_worker_plugin``)."""
+    global _WORKER_STATE
+    from .runtime import configure_process
+
+    _limit_threads()
+    configure_process()
+    if _WORKER_STATE is None:  # registering the plugin again keeps what the worker holds
+        _WORKER_STATE = WorkerState()
+
+
 def _dask_worker_plugin():
     from distributed.diagnostics.plugin import WorkerPlugin
 
@@ -561,13 +572,7 @@ def _dask_worker_plugin():
         name = "taskpose-one-thread"
 
         def setup(self, worker):
-            global _WORKER_STATE
-            from .runtime import configure_process
-
-            _limit_threads()
-            configure_process()
-            if _WORKER_STATE is None:  # registering the plugin again keeps what the worker holds
-                _WORKER_STATE = WorkerState()
+            _start_dask_worker()  # a module function: this local class travels by value, its globals copied
 
     return OneThread()
 
