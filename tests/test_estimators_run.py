@@ -9,8 +9,8 @@ from taskpose.cli import main
 from taskpose.dataset import load_dataset
 from taskpose.estimators import Estimator, register_estimator
 from taskpose.estimators.run import run_estimation
-from taskpose.evaluation.results import failures_path, format_result_row, read_done
-from taskpose.evaluation.results import read_bop_csv
+from taskpose.results import failures_path, format_result_row, read_done
+from taskpose.results import read_bop_csv
 
 TINY = Path(__file__).parent / "fixtures" / "bop_tiny"
 

@@ -13,7 +13,7 @@ import pytest
 import _evaluation_fakes as fakes
 from taskpose.errors import InputError
 from taskpose.evaluation.execute import LOG_COLUMNS, execute, plan_execution
-from taskpose.evaluation.results import read_results
+from taskpose.results import read_results
 from taskpose.evaluation.truth import read_executed
 from taskpose.se3 import invert, phi
 
@@ -189,7 +189,7 @@ def test_in_the_mujoco_cell_the_ground_truth_succeeds_and_benchmark_executes(tmp
     from taskpose.cli import main
     from taskpose.dataset import load_dataset
     from taskpose.dataset.build import build_dataset
-    from taskpose.evaluation.results import format_result_row
+    from taskpose.results import format_result_row
 
     root = tmp_path / "ds"
     build_dataset(root, images_per_setting=1, parts=("faceplate",), workers=1, model_views=12, progress=False,

@@ -6,7 +6,7 @@ from scipy import stats
 from _evaluation_fakes import LIMITS, AnalyticP, FakeDataset, FakeGt, FakeTarget, G1, bop_row, make_task, models
 from taskpose.evaluation import metrics
 from taskpose.evaluation.matching import match_estimates
-from taskpose.evaluation.results import Estimate, Results, read_bop_csv
+from taskpose.results import Estimate, Results, read_bop_csv
 from taskpose.evaluation.scoring import (EvaluationContext, best_fraction_mean, bootstrap_ci, score_results,
                                          summarize, symmetries_from_model_info)
 from taskpose.se3 import phi

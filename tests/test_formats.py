@@ -68,7 +68,7 @@ def _pose(k):
 
 
 def test_results_and_failures_round_trip(tmp_path):
-    from taskpose.evaluation.results import (FAILURES_HEADER, RESULTS_FORMAT, RESULTS_HEADER, failures_path,
+    from taskpose.results import (FAILURES_HEADER, RESULTS_FORMAT, RESULTS_HEADER, failures_path,
                                              format_failure_row, format_result_row, open_append, read_bop_csv,
                                              read_done, read_failures, read_meta)
 
@@ -95,7 +95,7 @@ def test_results_and_failures_round_trip(tmp_path):
 
 
 def test_results_of_another_version_are_refused_and_plain_bop_files_read(tmp_path):
-    from taskpose.evaluation.results import (RESULTS_FORMAT, RESULTS_HEADER, format_result_row, open_append,
+    from taskpose.results import (RESULTS_FORMAT, RESULTS_HEADER, format_result_row, open_append,
                                              read_bop_csv, read_done, read_meta)
 
     out = tmp_path / "r.csv"

@@ -37,7 +37,7 @@ from taskpose.dataset.pcd import read_pcd, write_pcd
 from taskpose.dataset.ply import read_ply
 from taskpose.errors import InputError
 from taskpose.estimators.run import results_meta
-from taskpose.evaluation.results import format_result_row, read_bop_csv, read_done, read_meta
+from taskpose.results import format_result_row, read_bop_csv, read_done, read_meta
 from taskpose.features.pipeline import load_features
 from taskpose.samples import read_poses, read_samples
 from taskpose.sampling.log import COLUMNS, read_log

@@ -24,7 +24,7 @@ from taskpose.dataset.pcd import read_pcd
 from taskpose.dataset.ply import read_ply
 from taskpose.errors import InputError, escape_control
 from taskpose.estimators.run import run_estimation
-from taskpose.evaluation.results import read_bop_csv, read_done, read_matrix_folder, read_meta
+from taskpose.results import read_bop_csv, read_done, read_matrix_folder, read_meta
 from taskpose.files import OutputLocked
 from taskpose.inputs import read_json
 from taskpose.samples import read_samples
@@ -312,7 +312,7 @@ def test_a_header_less_results_file_resumes_with_a_warning(tiny):
 
 
 def test_results_headers_are_skipped_by_the_bop_reader(tiny):
-    from taskpose.evaluation.results import read_bop_csv
+    from taskpose.results import read_bop_csv
 
     out = tiny / "r.csv"
     run_estimation(tiny, "_hostile_plugins:Identity", out, workers=1, params={"name": 'a,"b",'})

@@ -17,7 +17,7 @@ the version: a file of a version this taskpose does not read is refused with an
 Each format is read and written by one module, side by side:
 
 ==========================  ============================================================
-results CSV and failures    ``evaluation.results`` (``taskpose-results 1``)
+results CSV and failures    ``taskpose.results`` (``taskpose-results 1``)
 sample log, attempts.csv    ``sampling.log`` (``taskpose-sample-log 1``)
 samples CSV                 ``samples`` (the sample log's format, or none: version 1)
 validation.csv              ``sampling.validation_file`` (``taskpose-validation 1``)

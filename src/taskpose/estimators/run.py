@@ -1,7 +1,7 @@
 """Run one estimator over a dataset's targets and write the BOP results CSV, resumably.
 
 The files (results CSV, failures sidecar) are read and written by
-:mod:`taskpose.evaluation.results`; this module decides what a run appends.
+:mod:`taskpose.results`; this module decides what a run appends.
 
 Rows are appended (and fsynced) as images finish, so an interrupted run
 resumes where it stopped: targets already in the results CSV or in its
@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..evaluation.results import (FAILURES_HEADER, RESULTS_FORMAT, RESULTS_HEADER, canonical_params, failures_path,
+from ..results import (FAILURES_HEADER, RESULTS_FORMAT, RESULTS_HEADER, canonical_params, failures_path,
                                   format_failure_row, format_result_row, open_append, read_run_file)
 from ..files import append_durably, exclusive_lock
 from ..inputs import parse_json

@@ -1,7 +1,7 @@
 """taskpose.evaluation: pose estimates scored by robotic task success (paper Sec. 4).
 
 - ``metrics``: P(X=1 | θ̂), ADC, ADI, re, te, MSSD, MSPD (one function each)
-- ``results``: BOP results CSV and 4x4-matrix folders, every bad row counted
+- results files are read by ``taskpose.results`` (BOP CSV and 4x4-matrix folders; every bad row counted)
 - ``matching``: estimates to ground-truth instances, greedily as BOP does
 - ``scoring``: per-instance scores; aggregates per method, task and setting
 - ``tables``, ``figures``, ``report``: the paper's table and figures, the HTML page

@@ -35,7 +35,7 @@ from ..files import atomic_write, sha256_file
 from ..parallel import progress_bar
 from . import figures as figs
 from . import manifest, tables
-from .results import failures_path, read_failures, read_results
+from ..results import failures_path, read_failures, read_results
 from .scoring import SCORE_COLUMNS, SETTINGS, EvaluationContext, score_results, summarize, unique_names
 
 __all__ = ["evaluate", "benchmark", "versions", "dataset_facts", "task_facts", "write_csv", "jsonable"]

@@ -160,7 +160,7 @@ def plan_execution(dataset, results, *, outside: int | None = None, seed: int = 
     Parameters
     ----------
     dataset : a dataset (``taskpose.dataset.load_dataset``)
-    results : list of ``Results`` (``evaluation.results.read_results``), method names unique
+    results : list of ``Results`` (``taskpose.results.read_results``), method names unique
     outside : int or None, at most this many rows beyond the limits executed per task (a seeded
         random choice); None executes them all
     seed : int, the run seed (row seeds and the choice of outside rows)
@@ -291,7 +291,7 @@ def execute(dataset, results, out, *, trials: int = 10, seed: int = 0, outside: 
     ExecutionResult
     """
     from ..sampling.runner import SetupCache, options_key
-    from .results import read_results
+    from ..results import read_results
     from .scoring import unique_names
     from .truth import write_executed
 

@@ -211,7 +211,7 @@ def unique_names(results) -> list:
 
     Parameters
     ----------
-    results : list of ``Results`` (``evaluation.results.read_results``)
+    results : list of ``Results`` (``taskpose.results.read_results``)
 
     Returns
     -------

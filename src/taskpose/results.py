@@ -43,10 +43,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..files import append_durably
-from ..formats import check_format, format_header, format_name, read_header
-from ..inputs import csv_cells, decode_text, read_text
+from .errors import InputError
+from .files import append_durably
+from .formats import check_format, format_header, format_name, read_header
+from .inputs import csv_cells, decode_text, read_text
 
 __all__ = ["Estimate", "RowDefect", "Results", "read_results", "read_bop_csv", "read_matrix_folder",
            "method_name", "DEFECT_KINDS", "BOP_COLUMNS", "RESULTS_FORMAT", "RESULTS_HEADER", "FAILURES_HEADER",
@@ -261,7 +261,7 @@ def _ids_of(rel: str) -> list[int]:
     """[scene_id, im_id(, obj_id)] from a matrix file's relative path (see the module docstring)."""
     parts = rel.split("/")
     if len(parts) >= 2:
-        from ..parts import OBJ_IDS
+        from .parts import OBJ_IDS
 
         known = {_canonical(k): v for k, v in OBJ_IDS.items()}
         oid = known.get(_canonical(parts[-2]))

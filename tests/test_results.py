@@ -4,7 +4,7 @@ import pytest
 
 from _evaluation_fakes import bop_row, random_pose
 from taskpose.errors import InputError
-from taskpose.evaluation.results import method_name, read_bop_csv, read_matrix_folder, read_results
+from taskpose.results import method_name, read_bop_csv, read_matrix_folder, read_results
 
 HEADER = "scene_id,im_id,obj_id,score,R,t,time"
 
