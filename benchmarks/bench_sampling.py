@@ -47,7 +47,7 @@ def main(argv=None):
         rng = np.random.default_rng(1)
         steps = 0
         t_cam = 0.0
-        detect = cell._detect  # both DetectMarker and the installed-pose measurement
+        detect = cell.observe_marker  # both DetectMarker and the installed-pose measurement
 
         def timed_detect():
             nonlocal t_cam
@@ -56,7 +56,7 @@ def main(argv=None):
             t_cam += time.perf_counter() - t0
             return out
 
-        cell._detect = timed_detect
+        cell.observe_marker = timed_detect
         ok = 0
         t = time.perf_counter()
         for _ in range(args.attempts):
@@ -65,7 +65,7 @@ def main(argv=None):
             ok += a.y
             steps += int(round(cell.data.time / cell.model.opt.timestep))
         wall = time.perf_counter() - t
-        cell._detect = detect
+        cell.observe_marker = detect
         per = wall / args.attempts
         n_steps = steps // args.attempts
         bare = bare_steps(cell, n_steps * 3)

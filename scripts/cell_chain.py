@@ -54,12 +54,10 @@ def main(argv=None):
         _, _, bt, br = spread(world, cell.part_pose() @ cell.T_model_marker)
         # the installed waypoint: the part placed exactly on its seat, the camera where the program looks
         T_seat = cell.T_world_target @ cell.install_goal
-        q = cell._qadr_part
-        cell.data.qpos[q:q + 3] = T_seat[:3, 3]
-        cell.data.qpos[q + 3:q + 7] = (1.0, 0.0, 0.0, 0.0)
+        cell.physics.set_part_pose(T_seat)
         cell.data.qvel[:] = 0.0
-        view = cell._observation_effector(T_seat) if cell.task.criterion != "in_container" else \
-            cell._observation_effector(T_seat, 0.20)
+        view = cell.program.observation_pose(T_seat) if cell.task.criterion != "in_container" else \
+            cell.program.observation_pose(T_seat, 0.20)
         cell.move_to(view, 0.8, settle=0.3)
         fk2 = cell.forward_kinematics()
         world2 = [fk2 @ cell.hand_eye @ T for T in (cell.detect_marker() for _ in range(a.frames)) if T is not None]

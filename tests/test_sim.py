@@ -74,16 +74,17 @@ def test_task4_off_centre_drop_misses_the_container():
 
 def test_nan_state_is_a_fault_and_the_next_attempt_runs():
     cell, T_mg = _cell("task1", render=False)
-    run = cell._run
+    arm = cell.controller
+    step = arm.step
 
-    def exploding(q, ctrl):
+    def exploding(q, jaw):
         cell.data.qvel[0] = np.nan  # what a blown-up integration leaves
-        return run(q, ctrl)
+        return step(q, jaw)
 
-    cell._run = exploding
+    arm.step = exploding
     a = run_attempt(cell, T_mg, np.zeros(6), np.random.default_rng(4))
     assert a.status == "invalid" and a.reason == "fault:nan_state"
-    cell._run = run
+    arm.step = step
     b = run_attempt(cell, T_mg, np.zeros(6), np.random.default_rng(4))
     assert (b.status, b.y) == ("valid", 1)
 
@@ -97,12 +98,8 @@ def test_transform_chain_closes_without_noise():
         truth = cell.part_pose() @ cell.task.T_model_grasp
         assert np.abs(T_world_grasp - truth).max() < 1e-9
     # the installed pose of a part placed exactly at the goal is the goal
-    d = cell.data
-    T = cell.T_world_target @ cell.install_goal
-    q = cell._qadr_part
-    d.qpos[q:q + 3] = T[:3, 3]
-    d.qpos[q + 3:q + 7] = [1.0, 0.0, 0.0, 0.0]
-    mujoco.mj_forward(cell.model, d)
+    cell.physics.set_part_pose(cell.T_world_target @ cell.install_goal)
+    cell.physics.forward()
     assert np.abs(cell.installed_pose() - cell.install_goal).max() < 1e-9
 
 
@@ -128,16 +125,15 @@ def test_holes_collide_at_their_clearance():
     m, d = cell.model, cell.data
     s, b = part_spec("motor_cap_1"), block_spec("motor_cap_1")
     clearance = s.hole_r - b.pin_r
-    pin = [g for g in range(m.ngeom) if m.geom_bodyid[g] == cell._ids["target"]
+    pin = [g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body("target").id
            and (m.geom_contype[g] & 2)]
-    part = set(np.flatnonzero(m.geom_bodyid == cell._ids["part"]))
+    part = set(cell.physics.part_geoms)
 
     def touches(dy):
         T = cell.T_world_target @ cell.install_goal
-        q = cell._qadr_part
-        d.qpos[q:q + 3] = T[:3, 3] + [0.0, dy, 0.0005]  # just above the seat, pin in the hole
-        d.qpos[q + 3:q + 7] = [1.0, 0.0, 0.0, 0.0]
-        mujoco.mj_forward(m, d)
+        T[:3, 3] += [0.0, dy, 0.0005]  # just above the seat, pin in the hole
+        cell.physics.set_part_pose(T)
+        cell.physics.forward()
         return any((c.geom1 in pin and c.geom2 in part) or (c.geom2 in pin and c.geom1 in part)
                    for c in d.contact[:d.ncon])
 
@@ -151,12 +147,12 @@ def test_same_seed_same_attempt_and_the_cell_varies_between_attempts():
     cell, T_mg = _cell("task3", render=False)
     theta = np.array([0.002, -0.002, 0.001, 0.0, 0.005, 0.03])
     a = attempt(cell, T_mg, seed=9, index=4, theta=theta)
-    friction_a = cell.model.geom_friction[cell._pad_geoms, 0].copy()
+    friction_a = cell.physics.pad_friction()
     b = attempt(cell, T_mg, seed=9, index=5, theta=theta)
-    friction_b = cell.model.geom_friction[cell._pad_geoms, 0].copy()
+    friction_b = cell.physics.pad_friction()
     again = attempt(cell, T_mg, seed=9, index=4, theta=theta)
     assert (again.y, again.reason, again.diag, again.forces) == (a.y, a.reason, a.diag, a.forces)
-    np.testing.assert_array_equal(cell.model.geom_friction[cell._pad_geoms, 0], friction_a)
+    np.testing.assert_array_equal(cell.physics.pad_friction(), friction_a)
     # another attempt, another cell: the pads' friction within 1.0 +- 15 %, and not the same
     assert not np.array_equal(friction_a, friction_b)
     assert np.all(np.abs(np.r_[friction_a, friction_b] - 1.0) <= 0.15 + 1e-12)
@@ -167,7 +163,7 @@ def test_without_variation_the_cell_is_deterministic():
     cell, T_mg = _cell("task1", render=False, variation=False)
     a, b = (run_attempt(cell, T_mg, np.zeros(6), np.random.default_rng(s)) for s in (1, 2))
     assert a.forces == b.forces and a.y == b.y == 1
-    np.testing.assert_array_equal(cell.model.geom_friction, cell._friction0)
+    np.testing.assert_array_equal(cell.model.geom_friction, cell.physics.nominal_friction)
 
 
 def test_task4_is_judged_from_the_marker_not_the_true_pose():
@@ -176,7 +172,7 @@ def test_task4_is_judged_from_the_marker_not_the_true_pose():
     cell, T_mg = _cell("task4")
     a = run_attempt(cell, T_mg, np.zeros(6), np.random.default_rng(1))
     assert (a.y, a.diag) == (1, "true_inside=1")
-    detect = cell._detect
+    detect = cell.observe_marker
     calls = []
 
     def off_at_the_end():
@@ -187,7 +183,7 @@ def test_task4_is_judged_from_the_marker_not_the_true_pose():
             T[0, 3] += 0.03
         return T
 
-    cell._detect = off_at_the_end
+    cell.observe_marker = off_at_the_end
     b = run_attempt(cell, T_mg, np.zeros(6), np.random.default_rng(1))
     assert len(calls) == 2
     assert (b.y, b.reason, b.diag) == (0, "not_in_container", "true_inside=1")

@@ -199,9 +199,9 @@ def test_fits_are_stiff_under_a_quasi_static_push(name):
     for axis in (0, 1):
         cell.reset(np.random.default_rng(0))
         T = cell.T_world_target @ cell.install_goal
-        q = cell._qadr_part
-        d.qpos[q:q + 3] = T[:3, 3] + (0.0, 0.0, 1e-4)
-        d.qpos[q + 3:q + 7] = (1.0, 0.0, 0.0, 0.0)
+        start = T.copy()
+        start[2, 3] += 1e-4
+        cell.physics.set_part_pose(start)
         d.qvel[:] = 0.0
         mujoco.mj_forward(m, d)
         for k in range(1700):  # settle, ramp the push over 1 s, hold it 0.5 s
@@ -213,7 +213,7 @@ def test_fits_are_stiff_under_a_quasi_static_push(name):
             if (a, b) in clearance and f > 0:
                 loaded[(a, b)] = max(pen, loaded.get((a, b), 0.0))
         d.xfrc_applied[pid] = 0.0
-        moved = d.qpos[q:q + 3] - T[:3, 3]
+        moved = cell.part_pose()[:3, 3] - T[:3, 3]
         assert abs(moved[axis]) < 0.35e-3, moved  # held by the fit, not pushed off the block
         assert loaded, "the push did not reach the fit"
         for pair, pen in loaded.items():
@@ -227,7 +227,7 @@ def test_the_version_2_parts_collide_with_the_gripper():
     cell = MujocoCell(load_task("task2"), CellOptions(arm="ur5", render=False, parts_version=2))
     assert cell.version == "4-ur5-parts2"
     n_features = sum(p.role == "feature" for p in part_collision("motor_frame", 2))
-    roles = cell._geom_role
+    roles = cell.physics.geom_roles
     assert sum(r == "part:feature" for r in roles) == n_features > 0
     from taskpose.sim.model import GRIP
 
