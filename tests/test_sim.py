@@ -215,3 +215,64 @@ def test_canonical_always_succeeds_and_every_single_axis_limit_fails(name):
             for _ in range(5):
                 a = run_attempt(cell, T_mg, theta, rng)
                 assert a.status == "valid" and a.y == 0, (k, side)
+
+
+def test_physics_accessors_set_and_read_back_the_model():
+    """The named accessors against the model they wrap: a part pose written is the pose read
+    (after mj_forward); friction and the tips' contacts switched and scaled come back exactly."""
+    cell, _ = _cell("task2", render=False)
+    p = cell.physics
+    rng = np.random.default_rng(8)
+    T = se3.phi(np.r_[rng.uniform(-0.1, 0.1, 3) + cell.T_world_target[:3, 3], rng.uniform(-1, 1, 3)])
+    p.set_part_pose(T)
+    p.forward()
+    np.testing.assert_allclose(p.part_pose(), T, atol=1e-12)
+    # friction: pads and part scaled, the rest untouched, and restored (the last reset scaled it)
+    p.reset_friction()
+    np.testing.assert_array_equal(cell.model.geom_friction, p.nominal_friction)
+    p.scale_friction(1.1, 0.9)
+    f = cell.model.geom_friction[:, 0]
+    np.testing.assert_allclose(p.pad_friction(), 1.1 * p.nominal_friction[p.pad_geoms, 0], rtol=1e-15)
+    np.testing.assert_allclose(f[p.part_geoms], 0.9 * p.nominal_friction[p.part_geoms, 0], rtol=1e-15)
+    others = np.setdiff1d(np.arange(cell.model.ngeom), np.r_[p.pad_geoms, p.part_geoms])
+    np.testing.assert_array_equal(f[others], p.nominal_friction[others, 0])
+    p.reset_friction()
+    np.testing.assert_array_equal(cell.model.geom_friction, p.nominal_friction)
+    # the tips' contacts: off for the flange's tips only (the boss's stay), then as compiled
+    from taskpose.sim.model import GRIP
+
+    compiled = cell.model.geom_conaffinity.copy()
+    p.set_tip_contacts(False)
+    roles = [p.geom_roles[g] for g in p.tip_geoms]
+    off = (cell.model.geom_conaffinity[p.tip_geoms] & GRIP) == 0
+    assert off.any() and all(o != (r == "part:boss") for o, r in zip(off, roles))
+    p.set_tip_contacts(True)
+    np.testing.assert_array_equal(cell.model.geom_conaffinity, compiled)
+
+
+def test_task_logic_verdicts_on_known_poses():
+    """Task 4's container check at its walls (1 mm tolerance) and the installed pose's diagnosis
+    of a known offset."""
+    from taskpose.parts.fixtures import CONTAINER
+    from taskpose.sim.task_logic import InstalledByMarker, PlateInContainer
+
+    size = part_spec("faceplate").size
+    logic = PlateInContainer(np.eye(4), size)
+    ix = CONTAINER.inner[0]
+    T = np.eye(4)
+    T[2, 3] = size[2] / 2
+    assert logic.in_container(T)
+    T[0, 3] = (ix - size[0]) / 2 + 0.9e-3  # a corner 0.9 mm into the wall: within the tolerance
+    assert logic.in_container(T)
+    T[0, 3] += 0.2e-3
+    assert not logic.in_container(T)
+    assert logic.diagnosis(T, np.zeros(6)) == "true_inside=0"
+    T[0, 3] = 0.0
+    assert logic.diagnosis(T, np.r_[0.03, 0, 0, 0, 0, 0]) == "true_inside=0"  # not at rest
+    assert logic.diagnosis(T, np.zeros(6)) == "true_inside=1"
+    goal = np.eye(4)
+    goal[2, 3] = 0.01
+    install = InstalledByMarker(np.eye(4), goal)
+    E = se3.phi([0.003, 0.004, 0.0, 0.0, 0.0, 0.02])
+    assert install.diagnosis(goal @ E) == "true_err_t=0.005;true_err_r=0.02"
+    np.testing.assert_allclose(install.installed_pose(goal @ E), goal @ E)
