@@ -302,6 +302,8 @@ class MujocoCell:
 
     # ------------------------------------------------------------------ Setup protocol
     def reset(self, rng) -> None:
+        """A new attempt from ``rng`` (Generator, int or None): its variation drawn in the module
+        docstring's order, the part on the stand, the arm at the observation waypoint, the force tared."""
         p, o = self.physics, self.options
         self._rng = np.random.default_rng(rng)
         p.reset_data()
