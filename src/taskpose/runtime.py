@@ -9,7 +9,7 @@ the command's settings calls it too.
 
 Every setting is a default: a variable the user set is left alone.
 
-One change is not taskpose's: importing OpenCV (``taskpose.sampling.marker`` does) prepends
+One change is not taskpose's: importing OpenCV (``taskpose.setups.marker`` does) prepends
 its bundled libraries to ``LD_LIBRARY_PATH``, for subprocesses.
 """
 from __future__ import annotations

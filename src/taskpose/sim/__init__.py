@@ -1,8 +1,10 @@
 """taskpose.sim: MuJoCo cells of the paper's four tasks, implementing ``taskpose.setups.Setup``.
 
 ``make_setup(task, **options)`` builds the cell of a built-in task (its part
-names the cell); see :mod:`taskpose.sim.cell` for the robot program and
-:mod:`taskpose.sim.model` for the model and its physics settings.
+names the cell (:mod:`taskpose.sim.cell`), composed of its physics with named accessors
+(:mod:`~taskpose.sim.physics`), the arm's controller (:mod:`~taskpose.sim.controllers`), the
+robot program (:mod:`~taskpose.sim.program`) and the task's logic (:mod:`~taskpose.sim.task_logic`);
+:mod:`taskpose.sim.model` builds the MuJoCo model and holds its physics settings.
 ``make_setup(task, arm="ur5")`` builds the cell on the paper's UR5
 (:mod:`taskpose.sim.ur5`) instead of the default slides and hinges.
 """
