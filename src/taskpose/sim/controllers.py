@@ -229,7 +229,8 @@ class UR5Arm:
 
         self._mj, self._ur5 = mujoco, ur5
         self.physics, self.options = physics, options
-        self.model, self.data = model, _ = physics.model, physics.data
+        model = physics.model
+        self.model, self.data = model, physics.data
         self.arm = ur5.UR5
         names = self.arm.joint_names
         jid = [model.joint(f"ur5_{n}_joint").id for n in names]
