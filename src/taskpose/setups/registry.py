@@ -47,11 +47,7 @@ def register_setup(name: str, factory: Callable) -> None:
 
 
 def _entry_points() -> dict:
-    try:
-        eps = metadata.entry_points(group=ENTRY_POINT_GROUP)
-    except TypeError:  # pragma: no cover - Python < 3.10
-        eps = metadata.entry_points().get(ENTRY_POINT_GROUP, [])
-    return {ep.name: ep for ep in eps}
+    return {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}  # Python >= 3.10
 
 
 def available_setups() -> list[str]:
