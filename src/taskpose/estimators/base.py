@@ -9,18 +9,17 @@ of installed plugins.
 """
 from __future__ import annotations
 
-import importlib
 import inspect
 import re
 import time
 from dataclasses import dataclass, field
-from importlib import metadata
 
 import numpy as np
 
 from ..cloud import PointCloud, diameter
 from ..errors import InputError
 from ..inputs import check_name
+from ..plugins import entry_points, load_object
 
 __all__ = ["PoseEstimate", "Estimator", "EstimationError", "get_estimator", "available_estimators",
            "builtin_estimators", "register_estimator", "estimator_class", "ENTRY_POINT_GROUP", "model_diameter"]
@@ -202,7 +201,7 @@ def check_method_name(name) -> str:
 
 
 def _entry_points() -> dict:
-    return {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}  # Python >= 3.10
+    return entry_points(ENTRY_POINT_GROUP)
 
 
 def available_estimators() -> list[str]:
@@ -216,19 +215,7 @@ def builtin_estimators() -> list[str]:
 
 
 def _load_spec(spec: str) -> type:
-    module_name, _, attr = spec.partition(":")
-    if not module_name or not attr:
-        raise InputError(f"expected 'module:Class', got {spec!r}", field="method")
-    try:
-        obj = importlib.import_module(module_name)
-    except ImportError as exc:
-        raise InputError(f"cannot import module {module_name!r}: {exc}", field="method") from exc
-    for part in attr.split("."):
-        try:
-            obj = getattr(obj, part)
-        except AttributeError as exc:
-            raise InputError(f"module {module_name!r} has no attribute {attr!r}", field="method") from exc
-    return obj
+    return load_object(spec, field="method", kind="Class")
 
 
 def estimator_class(name_or_spec: str) -> type:

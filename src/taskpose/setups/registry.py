@@ -18,11 +18,10 @@ without reinstalling the package.
 """
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable
-from importlib import metadata
 
 from ..errors import InputError
+from ..plugins import entry_points, load_object
 from ..tasks import Task, load_task
 
 __all__ = ["ENTRY_POINT_GROUP", "make_setup", "setup_factory", "available_setups", "register_setup"]
@@ -47,7 +46,7 @@ def register_setup(name: str, factory: Callable) -> None:
 
 
 def _entry_points() -> dict:
-    return {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}  # Python >= 3.10
+    return entry_points(ENTRY_POINT_GROUP)
 
 
 def available_setups() -> list[str]:
@@ -56,20 +55,7 @@ def available_setups() -> list[str]:
 
 
 def _load_spec(spec: str, what: str) -> Callable:
-    module_name, _, attr = spec.partition(":")
-    if not module_name or not attr:
-        raise InputError(f"expected 'module:factory', got {spec!r}", field="setup")
-    try:
-        obj = importlib.import_module(module_name)
-    except ImportError as exc:
-        raise InputError(f"cannot load setup factory {what!r}: {exc}", field="setup") from None
-    for part in attr.split("."):
-        try:
-            obj = getattr(obj, part)
-        except AttributeError:
-            raise InputError(f"cannot load setup factory {what!r}: module {module_name!r} has no attribute "
-                             f"{attr!r}", field="setup") from None
-    return obj
+    return load_object(spec, field="setup", kind="setup factory", name=what)
 
 
 def setup_factory(kind: str) -> Callable:
