@@ -3,7 +3,7 @@
 Every pose estimator of taskpose is an ``Estimator``: parameters are keyword
 arguments of ``__init__`` (stored, never validated there), ``fit(model)`` is
 called once per object (descriptors, tables), ``estimate(scene)`` once per
-image. Estimators are found by name (``ransac nnsr hg st gc si ppf fpfh``),
+image. Estimators are found by name (``ransac nnsr hg st gc si ppf fpfh c2f``),
 by ``module:Class``, or through the entry-point group ``taskpose.estimators``
 of installed plugins.
 """
@@ -37,6 +37,7 @@ _BUILTIN = {
     "si": "taskpose.estimators.search_of_inliers:SearchOfInliersEstimator",
     "ppf": "taskpose.estimators.ppf:PpfEstimator",
     "fpfh": "taskpose.estimators.fpfh:FpfhEstimator",
+    "c2f": "taskpose.estimators.coarse_to_fine:CoarseToFineEstimator",
 }
 _REGISTERED: dict[str, type] = {}
 

@@ -325,10 +325,19 @@ def _scene(dataset, scene_id: int, im_id: int, obj_id: int, crop_to_mask: bool, 
     preparation time in seconds."""
     from .scene import prepare_scene
 
+    cloud, full = _raw_scene(dataset, scene_id, im_id, obj_id, crop_to_mask)
+    t0 = time.perf_counter()
+    # for a crop the plane is fitted on the whole image: in the crop the largest plane may be a face of the part
+    return prepare_scene(cloud, scene_prep, plane_from=full).cloud, time.perf_counter() - t0
+
+
+def _raw_scene(dataset, scene_id: int, im_id: int, obj_id: int, crop_to_mask: bool):
+    """The raw cloud of the image (or of its crop to the object's visible mask) and, for a crop,
+    the whole image's cloud to fit the support plane on (``scene.prepare_scene``'s ``plane_from``;
+    None for the whole image)."""
     full = dataset.scene_cloud(scene_id, im_id)
     if not crop_to_mask:
-        t0 = time.perf_counter()
-        return prepare_scene(full, scene_prep).cloud, time.perf_counter() - t0
+        return full, None
     mask = None
     for k, g in enumerate(dataset.gt(scene_id, im_id)):
         if g.obj_id == obj_id:
@@ -336,10 +345,7 @@ def _scene(dataset, scene_id: int, im_id: int, obj_id: int, crop_to_mask: bool, 
             mask = m if mask is None else (mask | m)
     if mask is None:
         raise InputError(f"crop_to_mask: no ground truth of object {obj_id} in image {im_id} of scene {scene_id}")
-    # the plane is fitted on the whole image: in the crop the largest plane may be a face of the part
-    crop = dataset.scene_cloud(scene_id, im_id, mask=mask)
-    t0 = time.perf_counter()
-    return prepare_scene(crop, scene_prep, plane_from=full).cloud, time.perf_counter() - t0
+    return dataset.scene_cloud(scene_id, im_id, mask=mask), full
 
 
 def _cached_features(est, scene, cache_dir, scene_id, im_id, obj_id, crop_to_mask, scene_prep="table"):
@@ -371,24 +377,34 @@ def estimate_target(dataset, method: str, params: dict, scene_id: int, im_id: in
     """Estimate one target; returns ``("ok", (score, T, time_s))`` or ``("failed", (reason, time_s))``.
 
     The time counts the scene preparation (``scene.prepare_scene``), not the loading of the image.
+    An estimator with an ``estimate_raw(cloud, scene_prep, plane_from=None)`` method gets the raw
+    cloud and prepares the scene itself (``coarse_to_fine``: it verifies against the raw depth).
     """
     t0 = time.perf_counter()
     est, err = _fitted(dataset, method, params, obj_id)
     if est is None:
         return "failed", (err, 0.0)
     try:
-        scene, t_prep = _scene(dataset, scene_id, im_id, obj_id, crop_to_mask, scene_prep)
-        t0 = time.perf_counter() - t_prep
-        if len(scene) == 0:
-            return "failed", ("scene has no valid depth", time.perf_counter() - t0)
-        if feature_cache is not None and hasattr(est, "describe_scene") and hasattr(est, "stage_"):
-            feats, t_feat = _cached_features(est, scene, feature_cache, scene_id, im_id, obj_id, crop_to_mask,
-                                             scene_prep)
-            result = est.estimate_features(feats)
-            result = PoseEstimate(result.T_sensor_model, result.score, result.time_s + t_feat, result.extras,
-                                  result.failure)
+        if hasattr(est, "estimate_raw"):
+            # a method that prepares the scene itself (it verifies against the raw depth, table included)
+            raw, plane_from = _raw_scene(dataset, scene_id, im_id, obj_id, crop_to_mask)
+            t0 = time.perf_counter()
+            result = est.estimate_raw(raw, scene_prep, plane_from=plane_from)
+            t_prep = 0.0
+            scene = None
         else:
-            result = est.estimate(scene)
+            scene, t_prep = _scene(dataset, scene_id, im_id, obj_id, crop_to_mask, scene_prep)
+            t0 = time.perf_counter() - t_prep
+            if len(scene) == 0:
+                return "failed", ("scene has no valid depth", time.perf_counter() - t0)
+            if feature_cache is not None and hasattr(est, "describe_scene") and hasattr(est, "stage_"):
+                feats, t_feat = _cached_features(est, scene, feature_cache, scene_id, im_id, obj_id, crop_to_mask,
+                                                 scene_prep)
+                result = est.estimate_features(feats)
+                result = PoseEstimate(result.T_sensor_model, result.score, result.time_s + t_feat, result.extras,
+                                      result.failure)
+            else:
+                result = est.estimate(scene)
     except Exception as exc:  # noqa: BLE001
         return "failed", (f"{type(exc).__name__}: {exc}", time.perf_counter() - t0)
     if not isinstance(result, PoseEstimate):  # a plugin may return a bare (4, 4) matrix
@@ -407,6 +423,8 @@ def estimate_target(dataset, method: str, params: dict, scene_id: int, im_id: in
         t1 = time.perf_counter()
         try:
             voxel = getattr(est, "stage_", {}).get("voxel") or float(dataset.model_info(obj_id)["diameter"]) / 100.0
+            if scene is None:
+                scene = _scene(dataset, scene_id, im_id, obj_id, crop_to_mask, scene_prep)[0]
             T, _, _ = get_refiner(refine)(T, dataset.model_cloud(obj_id), scene, voxel=voxel)
         except Exception as exc:  # noqa: BLE001
             return "failed", (f"refinement failed: {type(exc).__name__}: {exc}", elapsed)
