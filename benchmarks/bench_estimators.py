@@ -7,7 +7,9 @@ The SHOT feature stage of the scene and its matching to the model are
 computed once per image and shared by the six correspondence methods (they
 use the same stage parameters, so the same model features); that time,
 measured in the same run, is the baseline of the ratios. PPF and FPFH
-run on the scene itself (their own features included in their time). Every
+run on the scene itself (their own features included in their time); C2F
+prepares the raw scene itself (``estimate_raw``: it verifies against the raw
+depth), its own preparation in its time. Every
 scene is first prepared as ``run_estimation`` does (``--scene-prep table``:
 the table plane and far range removed, 1 mm voxels; its time is printed and
 counted in every method's time); ``--scene-prep none`` gives the raw cloud.
@@ -36,7 +38,7 @@ from taskpose.estimators.scene import SCENE_PREPS, prepare_scene  # noqa: E402
 from taskpose.estimators.stage import match_features  # noqa: E402
 from taskpose.parts import PART_NAMES, part_mesh  # noqa: E402
 
-METHODS = ["ransac", "nnsr", "hg", "st", "gc", "si", "ppf", "fpfh"]
+METHODS = ["ransac", "nnsr", "hg", "st", "gc", "si", "ppf", "fpfh", "c2f"]
 
 
 def main(argv=None):
@@ -64,6 +66,7 @@ def main(argv=None):
             T_other = T.copy()
             T_other[0, 3] += 0.16
             scene, _ = render_scene(mesh, T, rng, table=True, distractor=other, T_distractor=T_other, crop=False)
+            raw = scene
             t0 = time.perf_counter()
             scene = prepare_scene(scene, args.scene_prep).cloud
             t_prep = time.perf_counter() - t0
@@ -79,6 +82,9 @@ def main(argv=None):
                         feature_times.append(time.perf_counter() - t0)
                     t0 = time.perf_counter()
                     r = est.estimate_features(shared, corr)
+                elif hasattr(est, "estimate_raw"):  # prepares the scene itself: its time holds the preparation
+                    t0 = time.perf_counter() + t_prep
+                    r = est.estimate_raw(raw, args.scene_prep)
                 else:
                     t0 = time.perf_counter()
                     r = est.estimate(scene)

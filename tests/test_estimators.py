@@ -13,7 +13,7 @@ from taskpose.estimators.spectral import principal_eigenvector, rigidity_affinit
 from taskpose.se3 import is_rigid, phi
 
 GROUPING = ["ransac", "hg", "st", "gc", "si"]
-BUILTIN = ["ransac", "nnsr", "hg", "st", "gc", "si", "ppf", "fpfh"]
+BUILTIN = ["ransac", "nnsr", "hg", "st", "gc", "si", "ppf", "fpfh", "c2f"]
 
 
 # ----------------------------------------------------------------------------- registry

@@ -13,8 +13,8 @@ from taskpose.cloud import PointCloud
 from taskpose.estimators import PoseEstimate, get_estimator
 from taskpose.se3 import is_rigid
 
-BUILTIN = ["ransac", "nnsr", "hg", "st", "gc", "si", "ppf", "fpfh"]
-EASY = ["ransac", "nnsr", "hg", "gc", "st", "si", "ppf", "fpfh"]
+BUILTIN = ["ransac", "nnsr", "hg", "st", "gc", "si", "ppf", "fpfh", "c2f"]
+EASY = ["ransac", "nnsr", "hg", "gc", "st", "si", "ppf", "fpfh", "c2f"]
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +70,7 @@ def test_success_rate_and_empty_scenes(name, verify, part, fitted):
     """
     mesh, model, diam = part
     if verify:
-        floor = {"ppf": 5, "fpfh": 5, "gc": 6, "hg": 5, "ransac": 6, "st": 5, "si": 5, "nnsr": 5}[name]
+        floor = {"c2f": 6, "ppf": 5, "fpfh": 5, "gc": 6, "hg": 5, "ransac": 6, "st": 5, "si": 5, "nnsr": 5}[name]
         est = fitted[name]
     else:
         floor = {"gc": 5, "hg": 5, "ransac": 5, "st": 3, "si": 5, "nnsr": 5}[name]

@@ -1,47 +1,50 @@
 """C2F: coarse-to-fine pose estimation with depth-rendering verification (``c2f``).
 
-Stages, each a function with its parameters in the open:
+Stages (:meth:`CoarseToFineEstimator._run`), each with its parameters in the open:
 
-1. **Hypotheses** from a fast stage: the ``n_ppf`` best poses of PPF voting
-   (Drost et al. 2010, OpenCV's ``ppf_match_3d``; :class:`~taskpose.estimators.ppf.PpfEstimator`
-   without its ICP), each also composed with the part's half turns and
-   near-symmetry flips (:func:`~taskpose.estimators.verify.flip_candidates`)
-   unless the flip is one of the part's own symmetries (``models_info``):
-   descriptors and votes cannot tell a near-symmetric part from its half turn.
-2. **Coarse ranking**: every candidate scored by the model keypoints it brings
-   onto scene points with agreeing normals (:func:`~taskpose.estimators.verify.support`),
-   the ``n_refine`` best distinct ones kept (non-maximum suppression modulo the
-   part's symmetries, :func:`pose_distance`).
-3. **Multi-hypothesis ICP** of each kept candidate, point-to-plane (Chen &
-   Medioni 1992) with a robust (Tukey) kernel, coarse to fine, ending on the
-   full-resolution model (:func:`icp`).
-4. **Verification against the observed depth** at the sensor's resolution:
-   each refined hypothesis' depth image is rendered (a z-buffer of the model's
-   front-facing points, :func:`render_depth`) and compared pixel by pixel with
-   the depth image of the scene (:func:`depth_agreement`): agreement within
-   ``depth_tolerance`` counts for the hypothesis (weighted by the agreement of
-   rendered and observed normals), a pixel where the scene lies *behind* the
-   rendered surface (seen through where the part would be) or shows nothing
-   counts against it, one where the scene lies in front is an occlusion and
-   counts neither way (the free-space reasoning of render-and-compare
-   verification: Aldoma et al. 2012, "A global hypotheses verification method
-   for 3D object recognition", its model-to-scene and occlusion terms; Hinterstoisser
-   et al. 2012's final depth check; the BOP VSD error's visible-surface test).
-   This is what separates a half turn of a part whose one-sided features are a
-   few millimetres high: the flipped hypothesis puts a terminal box where the
-   sensor sees the flange, and the flange where it sees the box.
-   The ``n_flip_check`` best refined hypotheses are also turned by each flip,
-   refined again and verified the same way.
-5. The winner is refined once more on the full-resolution model at the finest scale.
+1. **Hypotheses**: point pair feature voting (Drost et al. 2010, "Model globally, match
+   locally"; :mod:`~taskpose.estimators.ppf_voting`, compiled, not OpenCV's) on the prepared
+   scene thinned to ``ppf_step`` x the diameter and split into Euclidean clusters (DBSCAN), each
+   cluster voting on its own and giving its ``n_ppf`` best pose clusters. Each pose is also
+   composed with the part's half turns and near-symmetry flips
+   (:func:`~taskpose.estimators.verify.flip_candidates`) unless the flip is one of the part's
+   own symmetries (``models_info``): votes cannot tell a near-symmetric part from its half turn.
+2. **Coarse ranking** (:meth:`~CoarseToFineEstimator._coarse_scores`): every candidate's
+   ``coarse_points`` model points looked up in the observed depth image without z-buffer
+   (agreement within one PPF step +1, seen through -``behind_weight``, nothing there
+   -``miss_weight``); the best of each cluster and then the best others, ``n_refine`` in all, no
+   two alike modulo the part's symmetries (:func:`pose_distance`); each moved to the best of a
+   grid of shifts across its line of sight (``shift_step``, ``shift_steps``).
+3. **Multi-hypothesis ICP**, point-to-plane (Chen & Medioni 1992) with a Tukey kernel, coarse to
+   fine: all ``n_refine`` by projective association on the depth image (Blais & Levine 1995;
+   the ICP of KinectFusion, Newcombe et al. 2011) with the model at diameter / 40, the
+   ``n_polish`` best by nearest-neighbour association (:func:`icp`) at diameter / 80, and the
+   winner finally on the model at 1 mm (the dataset's model resolution).
+4. **Verification against the observed depth** at the sensor's resolution, after every ICP
+   stage: the hypothesis' depth image is rendered (a z-buffer of its front-facing points,
+   :func:`render_depth`) and compared pixel by pixel with the depth image of the raw scene
+   (:func:`depth_agreement`): agreement within ``depth_tolerance`` counts for it (weighted by
+   the agreement of the normals), a pixel where the sensor sees *behind* the rendered surface
+   (through where the part would be), or sees the support there, counts against it, an empty
+   pixel counts a little against it, one where the scene lies in front is an occlusion and
+   counts neither way. These are the model-to-scene and occlusion terms of render-and-compare
+   verification (Aldoma et al. 2012, "A global hypotheses verification method for 3D object
+   recognition"; the final depth check of Hinterstoisser et al. 2012; the visible-surface test
+   of the BOP VSD error). This is what separates a half turn of a part whose one-sided features
+   are 5 mm or more high: the turned hypothesis puts a terminal box where the sensor sees the
+   flange, and the flange where it sees the box.
+5. **Flips of the winner**: the best polished hypothesis turned by each flip (always) and by
+   the ``n_turns`` best (coarse score) of the turns about the model's axes in ``turn_step_deg``
+   steps, each shifted, refined and verified the same way; one that verifies better wins.
 
-Why the virtual camera needs no intrinsics: the scene is in the sensor frame,
-so a pinhole at its origin looking along +z has the sensor's rays whatever its
-focal length; the focal length is chosen per image so that a pixel spans
-``pixel_size`` at the scene's median depth (1.5 mm: the D415's 0.75-2 mm pixel over the
-working range, and above the 1 mm thinning of the prepared scene, so the
-observed depth image has no holes).
+The virtual camera needs no intrinsics: the scene is in the sensor frame, so a pinhole at its
+origin looking along +z has the sensor's rays whatever its focal length; the focal length is
+chosen per image so that a pixel spans ``pixel_size`` (1 mm) at the prepared scene's median
+depth, about the D415's pixel over the working range (0.5-1.2 mm at 0.3-0.8 m), so the raw
+cloud fills the image with few holes.
 
-CPU only; no learning; deterministic for a given ``seed``.
+CPU only; no learning; deterministic for a given ``seed`` (Open3D's voxel thinning and DBSCAN,
+numba kernels without parallel reductions, NumPy's generator).
 """
 from __future__ import annotations
 
@@ -52,12 +55,23 @@ from ..cloud import PointCloud
 from .base import EstimationError, Estimator
 from .verify import flip_candidates, rotation_about
 
-__all__ = ["CoarseToFineEstimator", "render_depth", "DepthView", "depth_agreement", "icp", "pose_distance",
+__all__ = ["CoarseToFineEstimator", "grid_focal", "render_depth", "DepthView", "depth_agreement", "icp", "pose_distance",
            "VirtualCamera", "thin"]
 
 
 def thin(points, normals, voxel: float):
-    """Voxel-grid thinning of an oriented cloud (Open3D): ``points (K, 3), normals (K, 3)``."""
+    """Voxel-grid thinning of an oriented cloud: the centroid (and mean normal) per voxel (Open3D).
+
+    Parameters
+    ----------
+    points : (K, 3) float, metres
+    normals : (K, 3) float or None, unit normals (averaged per voxel and renormalised)
+    voxel : float, metres, the grid's edge
+
+    Returns
+    -------
+    points (L, 3) float64, normals (L, 3) float64 or None
+    """
     import open3d as o3d
 
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)))
@@ -71,10 +85,42 @@ def thin(points, normals, voxel: float):
     return p, n
 
 
-class VirtualCamera:
-    """A pinhole at the sensor origin looking along +z, ``f`` px focal length, a window of pixels.
+def grid_focal(points):
+    """The focal length (px) of the pixel grid a depth image's cloud was back-projected from, or None.
 
-    Pixel (u, v) = (f x / z + cx, f y / z + cy), rounded down; ``shape`` (rows, cols).
+    A depth pixel (u, v) with depth z back-projects to x = (u - cx) z / fx, so x / z takes the
+    values (u - cx) / fx, 1 / fx apart whatever the depth noise: the smallest gap between the
+    distinct values of x / z is 1 / fx. A cloud that is no image's (resampled, voxel-thinned) has
+    arbitrarily small gaps: None when the estimate exceeds 1e5 px.
+
+    Parameters
+    ----------
+    points : (N, 3) float, sensor frame, metres
+    """
+    p = np.asarray(points, dtype=np.float64)
+    p = p[p[:, 2] > 1e-6]
+    if len(p) < 100:
+        return None
+    gaps = np.diff(np.unique(np.round(p[:, 0] / p[:, 2], 9)))
+    gaps = gaps[gaps > 0]
+    if len(gaps) == 0:
+        return None
+    f = 1.0 / float(np.percentile(gaps, 1))
+    return f if f < 1e5 else None
+
+
+class VirtualCamera:
+    """A pinhole at the sensor origin looking along +z: the sensor's rays, at a resolution of our choice.
+
+    Pixel ``(u, v) = floor(f x / z + cx), floor(f y / z + cy)`` of a point (x, y, z) in the sensor
+    frame (metres); linear index ``v * cols + u``.
+
+    Parameters
+    ----------
+    f : float, focal length, pixels
+    cx, cy : float, principal point, pixels (the window's origin is pixel (0, 0))
+    shape : (rows, cols)
+    pixel_size : float, metres, the span of a pixel at the depth it was chosen for (``for_points``)
     """
 
     def __init__(self, f: float, cx: float, cy: float, shape, pixel_size: float = 0.0):
@@ -82,20 +128,30 @@ class VirtualCamera:
         self.pixel_size = float(pixel_size)  # m, the pixel's span at the depth it was chosen for
 
     @classmethod
-    def for_points(cls, points, pixel_size: float, margin_px: int = 4) -> "VirtualCamera":
-        """The camera whose pixel spans ``pixel_size`` (m) at the points' median depth, framing them all."""
+    def for_points(cls, points, pixel_size: float, margin_px: int = 4, max_focal: float | None = None
+                   ) -> "VirtualCamera":
+        """The camera whose pixel spans ``pixel_size`` (m) at the points' median depth, framing them all.
+
+        With ``max_focal`` (px) the focal length is at most that (pixels no finer than the sensor's,
+        :func:`grid_focal`: a finer image of the observed cloud has holes); ``pixel_size`` is then
+        the pixel's actual span at the median depth.
+        """
         p = np.asarray(points, dtype=np.float64)
         z = p[:, 2]
-        f = float(np.median(z)) / float(pixel_size)
+        zm = float(np.median(z))
+        f = zm / float(pixel_size)
+        if max_focal is not None and f > float(max_focal):
+            f = float(max_focal)
+            pixel_size = zm / f
         x, y = p[:, 0] / z, p[:, 1] / z
         cx = -f * float(x.min()) + margin_px
         cy = -f * float(y.min()) + margin_px
         shape = (int(np.ceil(f * (y.max() - y.min()))) + 2 * margin_px + 1,
                  int(np.ceil(f * (x.max() - x.min()))) + 2 * margin_px + 1)
-        return cls(f, cx, cy, shape, pixel_size)
+        return cls(f, cx, cy, shape, float(pixel_size))
 
     def pixels(self, points):
-        """Linear pixel index (N,) of each point and whether it falls inside the window (N,) bool."""
+        """Linear pixel index (N,) int64 of each point (N, 3) and whether it falls in the window (N,) bool."""
         p = np.asarray(points, dtype=np.float64)
         z = np.where(p[:, 2] > 1e-6, p[:, 2], np.nan)
         with np.errstate(invalid="ignore"):
@@ -203,8 +259,11 @@ def _image_normals(z, xyz, H, W, r, max_step):
 
 @numba.njit(cache=True)
 def _render_agreement(mp, mn, T, f, cx, cy, H, W, obs_z, obs_n, obs_bg, zbuf, nbuf, touched, tol, min_cos, miss_w,
-                      behind_w):
-    """z-buffer the front-facing model points at pose T, compare with the observed depth (``depth_agreement``)."""
+                      behind_w, soft, footprint):
+    """z-buffer the front-facing model points at pose T, compare with the observed depth (``depth_agreement``).
+
+    Each point covers the pixels its square footprint (side ``footprint`` m, centred on it) overlaps
+    (:func:`render_depth`)."""
     n_t = 0
     for i in range(len(mp)):
         px = T[0, 0] * mp[i, 0] + T[0, 1] * mp[i, 1] + T[0, 2] * mp[i, 2] + T[0, 3]
@@ -215,20 +274,25 @@ def _render_agreement(mp, mn, T, f, cx, cy, H, W, obs_z, obs_n, obs_bg, zbuf, nb
         nz = T[2, 0] * mn[i, 0] + T[2, 1] * mn[i, 1] + T[2, 2] * mn[i, 2]
         if pz <= 1e-6 or nx * px + ny * py + nz * pz >= 0.0:
             continue  # behind the sensor, or facing away from it
-        u = int(np.floor(f * px / pz + cx))
-        v = int(np.floor(f * py / pz + cy))
-        if u < 0 or v < 0 or u >= W or v >= H:
-            continue
-        k = v * W + u
-        if zbuf[k] == 0.0:
-            touched[n_t] = k
-            n_t += 1
-        elif pz >= zbuf[k]:
-            continue
-        zbuf[k] = pz
-        nbuf[k, 0] = nx
-        nbuf[k, 1] = ny
-        nbuf[k, 2] = nz
+        uf = f * px / pz + cx
+        vf = f * py / pz + cy
+        half = 0.5 * footprint * f / pz
+        u0 = max(int(np.floor(uf - half)), 0)
+        u1 = min(int(np.floor(uf + half)), W - 1)
+        v0 = max(int(np.floor(vf - half)), 0)
+        v1 = min(int(np.floor(vf + half)), H - 1)
+        for v in range(v0, v1 + 1):
+            for u in range(u0, u1 + 1):
+                k = v * W + u
+                if zbuf[k] == 0.0:
+                    touched[n_t] = k
+                    n_t += 1
+                elif pz >= zbuf[k]:
+                    continue
+                zbuf[k] = pz
+                nbuf[k, 0] = nx
+                nbuf[k, 1] = ny
+                nbuf[k, 2] = nz
     score = 0.0
     counts = np.zeros(5, dtype=np.int64)  # rendered, explained, behind, missing, occluded
     for q in range(n_t):
@@ -250,7 +314,7 @@ def _render_agreement(mp, mn, T, f, cx, cy, H, W, obs_z, obs_n, obs_bg, zbuf, nb
             if abs(d) <= tol:
                 counts[1] += 1
                 c = abs(nbuf[k, 0] * obs_n[k, 0] + nbuf[k, 1] * obs_n[k, 1] + nbuf[k, 2] * obs_n[k, 2])
-                score += 1.0 if c >= min_cos else 0.5
+                score += (1.0 if c >= min_cos else 0.5) * (1.0 - soft * (d / tol) ** 2)
             elif d > tol:
                 counts[2] += 1
                 score -= behind_w
@@ -426,16 +490,16 @@ class DepthView:
         return out
 
     def agreement(self, T, points, normals, *, tolerance: float, min_cos: float = 0.7, miss_weight: float = 0.5,
-                  behind_weight: float = 1.0):
+                  behind_weight: float = 1.0, soft: bool = False, footprint: float = 0.0):
         """``(score, counts)`` as :func:`depth_agreement`, of the model (points, outward normals) at pose T."""
-        if len(self._touched) < len(points):
-            self._touched = np.zeros(len(points), dtype=np.int64)
+        if len(self._touched) < len(self.z):  # each pixel is touched once at most
+            self._touched = np.zeros(len(self.z), dtype=np.int64)
         c = self.camera
         score, n = _render_agreement(points, normals, np.ascontiguousarray(T, dtype=np.float64), c.f, c.cx, c.cy,
                                      c.shape[0], c.shape[1], self.z, self.normals, self.background, self._zbuf,
                                      self._nbuf,
                                      self._touched, float(tolerance), float(min_cos), float(miss_weight),
-                                     float(behind_weight))
+                                     float(behind_weight), float(bool(soft)), float(footprint))
         return float(score), dict(zip(("rendered", "explained", "behind", "missing", "occluded"), map(int, n)))
 
     def icp(self, T, points, normals, *, distances, iterations: int = 10, kernel: float = 0.0,
@@ -457,62 +521,131 @@ class DepthView:
 
 
 def depth_agreement(rendered, observed, observed_normals, *, tolerance: float, min_cos: float = 0.7,
-                    miss_weight: float = 0.5, behind_weight: float = 1.0):
+                    miss_weight: float = 0.5, behind_weight: float = 1.0, background=None, soft: bool = False):
     """How well a rendered hypothesis agrees with the observed depth image (higher is better).
 
-    Per rendered pixel with model depth ``z_m`` and observed depth ``z_o`` (0 = nothing observed):
+    Per rendered pixel with model depth ``z_m`` and observed depth ``z_o`` (0: nothing observed),
+    ``d = z_o - z_m``:
 
-    - ``|z_o - z_m| <= tolerance``: explained, +1 when the normals agree (``|cos| >= min_cos``), else +0.5;
-    - ``z_o > z_m + tolerance``: the sensor saw through where the part would be, ``-behind_weight``;
-    - nothing observed: the part would have been seen there (or the table was removed there, or
-      the sensor dropped out), ``-miss_weight``;
-    - ``z_o < z_m - tolerance``: something in front, an occlusion: 0.
+    - the pixel shows the support (``background``): ``|d| > tolerance`` (the part would hide the
+      table the sensor sees, or lie below it) ``-behind_weight``, else 0 (a rim on the table);
+    - ``|d| <= tolerance``: explained, ``+1`` when the normals agree (``|cos| >= min_cos``), else
+      ``+0.5``; with ``soft`` times ``1 - (d / tolerance)^2`` (an Epanechnikov profile: a 3 mm
+      residual at a 4 mm tolerance counts 0.44, so that features a few millimetres high weigh);
+    - ``d > tolerance``: the sensor saw through where the part would be, ``-behind_weight``;
+    - nothing observed: the part would have been seen there, ``-miss_weight``;
+    - ``d < -tolerance``: something in front, an occlusion: 0.
 
-    ``rendered`` is ``(pixels (P,), depth (P,), normals (P, 3))`` (:func:`render_depth`), ``observed``
-    the flattened depth image and ``observed_normals`` its normals. Returns ``(score, counts)`` with
-    counts {"rendered", "explained", "behind", "missing", "occluded"}. (:meth:`DepthView.agreement`
-    computes the same, compiled.)
+    These are the model-to-scene and occlusion terms of render-and-compare verification
+    (Aldoma et al. 2012, "A global hypotheses verification method for 3D object recognition";
+    the visible-surface test of the BOP VSD error, Hodan et al. 2016).
+
+    Parameters
+    ----------
+    rendered : tuple ``(pixels (P,) int, depth (P,) m, normals (P, 3))`` (:func:`render_depth`)
+    observed : (H * W,) float, m, the flattened observed depth image (0 = no depth)
+    observed_normals : (H * W, 3) float, unit normals of the observed pixels (sensor frame)
+    tolerance : float, m
+    background : (H * W,) bool or None, pixels of the support plane
+
+    Returns
+    -------
+    score : float
+    counts : dict of int, {"rendered", "explained", "behind", "missing", "occluded"}
+
+    :meth:`DepthView.agreement` computes the same, compiled, rendering as it goes.
     """
     pix, zm, nm = rendered
-    zo = observed[pix]
-    seen = zo > 0
+    pix = np.asarray(pix, dtype=np.int64)
+    zo = np.asarray(observed, dtype=np.float64)[pix]
+    bg = np.zeros(len(pix), dtype=bool) if background is None else np.asarray(background, dtype=bool)[pix]
+    seen = (zo > 0) & ~bg
     d = zo - zm
     explained = seen & (np.abs(d) <= tolerance)
-    behind = seen & (d > tolerance)
-    missing = ~seen
-    cos = np.abs(np.einsum("ij,ij->i", nm[explained], observed_normals[pix[explained]]))
-    agree = np.where(cos >= min_cos, 1.0, 0.5)
-    score = float(agree.sum()) - behind_weight * float(behind.sum()) - miss_weight * float(missing.sum())
+    behind = (seen & (d > tolerance)) | (bg & (np.abs(d) > tolerance))
+    missing = (zo <= 0) & ~bg
+    cos = np.abs(np.einsum("ij,ij->i", nm[explained], np.asarray(observed_normals)[pix[explained]]))
+    gain = np.where(cos >= min_cos, 1.0, 0.5)
+    if soft:
+        gain = gain * (1.0 - (d[explained] / tolerance) ** 2)
+    score = float(gain.sum()) - behind_weight * float(behind.sum()) - miss_weight * float(missing.sum())
     counts = {"rendered": int(len(pix)), "explained": int(explained.sum()), "behind": int(behind.sum()),
               "missing": int(missing.sum()), "occluded": int((seen & (d < -tolerance)).sum())}
     return score, counts
 
 
-def render_depth(T_sensor_model, model_points, model_normals, camera: VirtualCamera):
-    """The model's depth at a pose: a z-buffer of its front-facing points (normals towards the sensor).
+def render_depth(T_sensor_model, model_points, model_normals, camera: VirtualCamera, footprint: float = 0.0):
+    """The model's depth image at a pose: a z-buffer of its front-facing points.
 
-    Returns pixels (P,) int linear indices, depth (P,) metres, normals (P, 3) sensor frame, of the
-    rendered pixels (the reference implementation of what :meth:`DepthView.agreement` renders).
+    A point is drawn when its normal faces the sensor (``n . p < 0``, the sensor at the origin)
+    and it lies in front of it (z > 0); it covers the pixels its square footprint overlaps (side
+    ``footprint`` m, centred on it: a surfel splat; 0: the pixel it falls in); per pixel the
+    nearest drawn point wins (the first of equal depths). The reference implementation of what :meth:`DepthView.agreement` renders,
+    with the same arithmetic.
+
+    Parameters
+    ----------
+    T_sensor_model : (4, 4) float, metres
+    model_points : (M, 3) float, model frame, metres
+    model_normals : (M, 3) float, unit outward normals, model frame
+    camera : VirtualCamera
+    footprint : float, m, side of the square a point covers (the model's sampling: no holes)
+
+    Returns
+    -------
+    pixels : (P,) int64, linear pixel indices (row * width + column), ascending
+    depth : (P,) float64, metres
+    normals : (P, 3) float64, sensor frame
     """
-    R, t = T_sensor_model[:3, :3], T_sensor_model[:3, 3]
-    p = model_points @ R.T + t
-    n = model_normals @ R.T
-    keep = (np.einsum("ij,ij->i", n, p) < 0) & (p[:, 2] > 1e-6)
-    idx, inside = camera.pixels(p)
-    keep &= inside
-    sel = np.flatnonzero(keep)
-    order = np.lexsort((p[sel, 2], idx[sel]))
+    T = np.asarray(T_sensor_model, dtype=np.float64)
+    m = np.asarray(model_points, dtype=np.float64)
+    mn = np.asarray(model_normals, dtype=np.float64)
+    # the compiled kernels' arithmetic, term by term, so that both put a point in the same pixel
+    p = np.stack([T[i, 0] * m[:, 0] + T[i, 1] * m[:, 1] + T[i, 2] * m[:, 2] + T[i, 3] for i in range(3)], axis=1)
+    n = np.stack([T[i, 0] * mn[:, 0] + T[i, 1] * mn[:, 1] + T[i, 2] * mn[:, 2] for i in range(3)], axis=1)
+    facing = n[:, 0] * p[:, 0] + n[:, 1] * p[:, 1] + n[:, 2] * p[:, 2]
+    keep = (p[:, 2] > 1e-6) & (facing < 0.0)
+    # the pixels each point's footprint overlaps, point by point (the compiled loop's order)
+    z = np.where(keep, p[:, 2], 1.0)
+    uf = camera.f * p[:, 0] / z + camera.cx
+    vf = camera.f * p[:, 1] / z + camera.cy
+    half = 0.5 * float(footprint) * camera.f / z
+    rows, cols = camera.shape
+    u0 = np.maximum(np.floor(uf - half), 0)
+    u1 = np.minimum(np.floor(uf + half), cols - 1)
+    v0 = np.maximum(np.floor(vf - half), 0)
+    v1 = np.minimum(np.floor(vf + half), rows - 1)
+    keep &= (u0 <= u1) & (v0 <= v1)
+    pt, pixel = [], []
+    for i in np.flatnonzero(keep):
+        vv, uu = np.meshgrid(np.arange(v0[i], v1[i] + 1), np.arange(u0[i], u1[i] + 1), indexing="ij")
+        pixel.append((vv * cols + uu).ravel().astype(np.int64))
+        pt.append(np.full(vv.size, i))
+    if not pt:
+        return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros((0, 3))
+    pt, pixel = np.concatenate(pt), np.concatenate(pixel)
+    order = np.lexsort((p[pt, 2], pixel))  # by pixel, then depth; stable: the first of equal depths
     first = np.ones(len(order), dtype=bool)
-    first[1:] = idx[sel][order][1:] != idx[sel][order][:-1]
-    win = sel[order[first]]
-    return idx[win], p[win, 2], n[win]
+    first[1:] = pixel[order][1:] != pixel[order][:-1]
+    win = order[first]
+    return pixel[win], p[pt[win], 2], n[pt[win]]
 
 
 def pose_distance(A, B, symmetries=()):
-    """(translation m, rotation rad) between two poses, the smaller over the part's symmetries S (A vs B S)."""
+    """Distance of two poses, the smaller over the part's symmetries: ``(translation m, rotation rad)``.
+
+    Between A and B S for each S in ``[I, *symmetries]``: the distance of the frames' origins
+    (metres) and the angle of ``A_R^T (B S)_R`` (radians, 0 to pi); the S with the smallest
+    ``translation + 0.1 m x rotation`` is taken (a 1 degree turn weighs like 1.7 mm).
+
+    Parameters
+    ----------
+    A, B : (4, 4) float, poses (metres)
+    symmetries : sequence of (4, 4), model-frame symmetries (BOP ``symmetries_discrete``)
+    """
     best = (np.inf, np.inf)
     for S in [np.eye(4), *symmetries]:
-        Bs = B @ S
+        Bs = np.asarray(B, dtype=np.float64) @ np.asarray(S, dtype=np.float64)
         dt = float(np.linalg.norm(A[:3, 3] - Bs[:3, 3]))
         c = (np.trace(A[:3, :3].T @ Bs[:3, :3]) - 1.0) / 2.0
         dr = float(np.arccos(np.clip(c, -1.0, 1.0)))
@@ -521,21 +654,43 @@ def pose_distance(A, B, symmetries=()):
     return best
 
 
-def icp_nn(T, source_points, source_normals, tree, target_points, target_normals, *, distances,
-           iterations: int = 10, kernel: float = 0.0, min_cos: float = 0.5, max_points: int = 3000):
-    """Point-to-plane ICP with nearest-neighbour association (Chen & Medioni 1992) on a k-d tree of the scene.
+def icp(T, source_points, source_normals, target_points, target_normals, *, distances, iterations: int = 10,
+        kernel: float = 0.0, min_cos: float = 0.5, max_points: int = 3000, tree=None):
+    """Point-to-plane ICP of a model onto a scene with nearest-neighbour association, coarse to fine.
 
-    The front-facing source (model) points at the current pose meet their nearest target
-    (scene) point within the distance whose normal agrees (cos >= ``min_cos``); a Tukey
-    biweight of ``kernel`` (m) weighs the residuals. Once per correspondence distance (m),
-    at most ``iterations`` linearised least-squares steps each, on at most ``max_points``
-    source points (an even subset of the front-facing ones).
+    Chen & Medioni 1992 ("Object modelling by registration of multiple range images"), linearised
+    as in Low 2004 (TR04-004, small-angle least squares): at each step the front-facing source
+    points (normal towards the sensor at the current pose, the sensor at the origin) meet their
+    nearest target point within the stage's distance whose normal agrees (cos >= ``min_cos``),
+    and the 6-vector (rotation vector, translation) minimising the weighted squared point-to-plane
+    residuals is applied on the left. A Tukey biweight of ``kernel`` (m; 0: none) down-weighs
+    clutter. Once per correspondence distance, at most ``iterations`` steps each, on at most
+    ``max_points`` source points (an even subset of the front-facing ones).
 
-    Returns ``T (4, 4), n_inliers, rmse (m)`` of the last step.
+    Parameters
+    ----------
+    T : (4, 4) float, initial pose of the source in the target's (sensor) frame, metres
+    source_points, source_normals : (M, 3) float, model frame, metres; unit outward normals
+    target_points, target_normals : (N, 3) float, sensor frame, metres; unit normals towards the sensor
+    distances : sequence of float, metres, correspondence distances, coarse to fine
+    tree : scipy.spatial.cKDTree of ``target_points`` or None (built here)
+
+    Returns
+    -------
+    T : (4, 4) float64, refined pose
+    n_inliers : int, correspondences of the last step
+    rmse : float, metres, unweighted point-to-plane RMS of the last step (inf when fewer than 6 pairs)
     """
+    from scipy.spatial import cKDTree
     from scipy.spatial.transform import Rotation
 
     T = np.asarray(T, dtype=np.float64).copy()
+    source_points = np.asarray(source_points, dtype=np.float64)
+    source_normals = np.asarray(source_normals, dtype=np.float64)
+    target_points = np.asarray(target_points, dtype=np.float64)
+    target_normals = np.asarray(target_normals, dtype=np.float64)
+    if tree is None:
+        tree = cKDTree(target_points)
     n_in, rmse = 0, np.inf
     for dist in distances:
         for _ in range(int(iterations)):
@@ -568,70 +723,51 @@ def icp_nn(T, source_points, source_normals, tree, target_points, target_normals
     return T, n_in, rmse
 
 
-def icp(T, source_points, source_normals, target_points, target_normals, *, distances, iterations: int = 10,
-        kernel: float | None = None, front_only: bool = True):
-    """Point-to-plane ICP of the source (model) onto the target (scene), once per correspondence distance.
-
-    Chen & Medioni 1992 through Open3D's ``registration_icp``; with ``kernel`` (m) a Tukey
-    biweight on the residuals (robust to clutter and occluders). With ``front_only`` only
-    the source points whose normal faces the sensor at the initial pose take part (the
-    hidden side of the model has no scene points, and its nearest ones are wrong), and the
-    target is cropped to the source's bounding sphere plus the largest distance.
-
-    Returns ``T (4, 4), fitness (inlier share of the source points used), rmse (m)`` of the last stage.
-    """
-    import open3d as o3d
-
-    reg = o3d.pipelines.registration
-    T = np.asarray(T, dtype=np.float64).copy()
-    src, nrm = np.asarray(source_points), np.asarray(source_normals)
-    if front_only:
-        p = src @ T[:3, :3].T + T[:3, 3]
-        keep = np.einsum("ij,ij->i", nrm @ T[:3, :3].T, p) < 0
-        if keep.sum() >= 10:
-            src, nrm = src[keep], nrm[keep]
-    p = src @ T[:3, :3].T + T[:3, 3]
-    centre = 0.5 * (p.min(axis=0) + p.max(axis=0))
-    radius = float(np.linalg.norm(p - centre, axis=1).max()) + max(distances)
-    near = np.flatnonzero(((target_points - centre) ** 2).sum(axis=1) <= radius ** 2)
-    if len(near) < 10:
-        return T, 0.0, np.inf
-    source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src))
-    source.normals = o3d.utility.Vector3dVector(nrm)
-    target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target_points[near]))
-    target.normals = o3d.utility.Vector3dVector(target_normals[near])
-    est = (reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=float(kernel))) if kernel
-           else reg.TransformationEstimationPointToPlane())
-    fitness, rmse = 0.0, np.inf
-    for dist in distances:
-        res = reg.registration_icp(source, target, float(dist), T, est,
-                                   reg.ICPConvergenceCriteria(max_iteration=int(iterations)))
-        if len(res.correspondence_set) >= 6:
-            T = np.asarray(res.transformation).copy()
-            fitness, rmse = float(res.fitness), float(res.inlier_rmse)
-    return T, fitness, rmse
-
-
 class CoarseToFineEstimator(Estimator):
     """PPF hypotheses and their flips, multi-hypothesis ICP, verification by rendered depth (module docstring).
 
+    ``run_estimation`` calls :meth:`estimate_raw` (the raw cloud: the verification sees the
+    table); :meth:`Estimator.estimate` on an already prepared scene verifies against that scene.
+
     Parameters
     ----------
-    n_ppf : int, PPF pose clusters taken (most votes first)
-    ppf_step : float, PPF sampling and distance step relative to the diameter
-    ppf_angle_deg : float, PPF angle step (degrees)
+    n_ppf : int, PPF pose clusters taken per scene cluster (most votes first)
+    ppf_step : float, PPF sampling and distance step, relative to the diameter
+    ppf_angle_deg : float, PPF angle step, degrees
     ppf_reference_step : int, every k-th sampled scene point is a PPF reference point
+    ppf_max_bin : int, model pairs kept per PPF feature bin (``ppf_voting.train_ppf``)
     coarse_points : int, model points of the coarse ranking (a fixed random subset of the PPF sampling)
     n_refine : int, distinct candidates refined by ICP after the coarse ranking
     n_polish : int, of those, the best (by depth agreement) refined again at a finer scale
-    icp_voxel, polish_voxel, fine_voxel : float or None, m, model sampling of the three ICP stages
-        (None: diameter / 40, diameter / 80; the fine stage's 1 mm is the fused model's resolution)
-    icp_distances, polish_distances, fine_distances : correspondence distances (m), coarse to fine
+    icp_voxel, polish_voxel : float or None, m, model sampling of the first two ICP stages
+        (None: diameter / 40, diameter / 80)
+    fine_voxel : float, m, model sampling of the last stage (the dataset's 1 mm model resolution)
+    icp_distances, polish_distances, fine_distances : sequences of float, m, correspondence
+        distances of the three stages, coarse to fine
     icp_kernel : float, m, Tukey kernel of the ICP residuals
-    render_voxel : float, m, model points rendered for the verification
+    icp_iterations : int, least-squares steps per correspondence distance
+    icp_window : int, pixels, widest search window of the projective association
+    nn_stages : stages ("icp", "polish", "fine") that associate nearest neighbours, not by projection
+    nn_max_points : int, model points used per nearest-neighbour ICP step (an even subset)
+    render_voxel : float, m, model sampling rendered for the verification
+    render_footprint : float, m, side of the square each rendered point covers (0: its pixel only)
     pixel_size : float, m, the virtual camera's pixel at the scene's median depth
+    sensor_pixels : bool, pixels no finer than the sensor's (:func:`grid_focal` of the raw cloud)
     depth_tolerance : float, m, depth agreement of rendered and observed pixels
-    miss_weight, behind_weight : penalties of ``depth_agreement``
+    soft_agreement : bool, weigh agreeing pixels by ``1 - (d / depth_tolerance)^2`` (``depth_agreement``)
+    miss_weight, behind_weight : float, penalties of ``depth_agreement`` per pixel
+    min_pixels : int, a hypothesis rendering fewer pixels is rejected
+    shift_step : float, relative to the diameter, and shift_steps : int, the grid of shifts
+        across the line of sight (2 shift_steps + 1 per side)
+    nms_distance : float, relative to the diameter, and nms_angle_deg : float, degrees: two
+        candidates closer in both are alike
+    segment_gap : float, in PPF steps, DBSCAN distance of the scene clusters (0: one cluster)
+    min_segment_points : int, and min_segment_share : float, of the model's PPF points: smaller
+        scene clusters do not vote
+    view_range : float, m, observed points farther from the sensor are left out of the depth image
+    turn_step_deg : float, degrees, and n_turns : int, the turns of step 5
+    normal_radius : float, m, scene normal estimation radius
+    min_scene_points : int, fewer prepared scene points is an EstimationError
     seed : int or None, seed of the PPF reference points' offset
 
     The score is the winner's depth agreement divided by its rendered pixels (at most 1).
@@ -649,7 +785,9 @@ class CoarseToFineEstimator(Estimator):
                  nms_distance: float = 0.2, nms_angle_deg: float = 30.0, segment_gap: float = 2.0,
                  min_segment_points: int = 20, min_segment_share: float = 0.05, view_range: float = 1.0, turn_step_deg: float = 30.0,
                  n_turns: int = 3, icp_window: int = 6, nn_stages=("polish", "fine"),
-                 icp_iterations: int = 10, nn_max_points: int = 3000, seed: int | None = 0):
+                 icp_iterations: int = 10, nn_max_points: int = 3000, soft_agreement: bool = False,
+                 normal_radius: float = 0.004, min_scene_points: int = 30, render_footprint: float = 0.0,
+                 sensor_pixels: bool = False, seed: int | None = 0):
         self.n_ppf = n_ppf
         self.ppf_step = ppf_step
         self.ppf_angle_deg = ppf_angle_deg
@@ -685,6 +823,11 @@ class CoarseToFineEstimator(Estimator):
         self.nn_stages = nn_stages
         self.icp_iterations = icp_iterations
         self.nn_max_points = nn_max_points
+        self.soft_agreement = soft_agreement
+        self.normal_radius = normal_radius
+        self.min_scene_points = min_scene_points
+        self.render_footprint = render_footprint
+        self.sensor_pixels = sensor_pixels
         self.seed = seed
 
     # ----------------------------------------------------------------- fit
@@ -726,54 +869,105 @@ class CoarseToFineEstimator(Estimator):
     def estimate_raw(self, cloud: PointCloud, scene_prep: str = "table", plane_from: PointCloud | None = None):
         """The pose from the raw cloud of the whole image (or its crop): the scene preparation done here.
 
-        The methods see the prepared scene (``scene.prepare_scene``: table, far range removed, 1 mm
-        voxels); the verification sees the raw depth, table included, so that a hypothesis that
-        hides the table where the sensor sees it is seen through (run_estimation calls this).
+        The hypotheses and the ICP see the prepared scene (``scene.prepare_scene``: table and far
+        range removed, 1 mm voxels); the verification sees the raw depth within ``view_range``,
+        table included, so that a hypothesis that would hide the table where the sensor sees it
+        is seen through. ``run_estimation`` calls this for methods that have it.
 
         Parameters
         ----------
-        cloud : PointCloud, sensor frame, metres: every valid depth pixel
+        cloud : PointCloud, sensor frame, metres: every valid depth pixel of the image (or crop)
         scene_prep : "table" or "none" (``scene.prepare_scene``)
-        plane_from : the whole image's cloud when ``cloud`` is a crop (``prepare_scene``)
+        plane_from : PointCloud or None, the whole image's cloud when ``cloud`` is a crop
 
         Returns
         -------
-        PoseEstimate (its time includes the scene preparation)
+        PoseEstimate ; its time includes the scene preparation. A failed one (reason set) on a
+        scene without valid depth, with too few points after its preparation, or where no
+        hypothesis shows ``min_pixels`` pixels.
         """
         import time
 
         from .base import PoseEstimate
-        from .scene import plane_distance, prepare_scene
 
         self._check_fitted()
         t0 = time.perf_counter()
-        pts = cloud.points
+        try:
+            pts, observed, support = self._prepare_raw(cloud, scene_prep, plane_from)
+            T, score, extras = self._run(pts, observed, np.random.default_rng(self.seed), background=support)
+        except EstimationError as exc:
+            return PoseEstimate.failed(str(exc), time.perf_counter() - t0)
+        return PoseEstimate(np.asarray(T, dtype=np.float64), float(score), time.perf_counter() - t0, extras)
+
+    def _prepare_raw(self, cloud: PointCloud, scene_prep: str = "table", plane_from: PointCloud | None = None):
+        """``(prepared points (N, 3), observed points (M, 3), support (M,) bool or None)`` of a raw cloud."""
+        from .scene import plane_distance, prepare_scene
+
+        pts = np.asarray(cloud.points, dtype=np.float64)
         finite = np.isfinite(pts).all(axis=1) & (pts[:, 2] > 0)
         if finite.sum() < 3:
-            return PoseEstimate.failed("scene has no valid depth", time.perf_counter() - t0)
+            raise EstimationError("scene has no valid depth")
         cloud = cloud.select(finite)
         prep = prepare_scene(cloud, scene_prep, plane_from=plane_from)
-        prepared = prep.cloud
-        if len(prepared) < 3:
-            return PoseEstimate.failed("scene has no points after its preparation", time.perf_counter() - t0)
         near = np.linalg.norm(cloud.points, axis=1) <= float(self.view_range)
         observed = cloud.points[near]
         support = None
         if prep.plane is not None:  # the support and the band above it that the preparation removed
             support = plane_distance(observed, prep.plane) <= float(prep.stats.get("band_max_used", 0.004))
-        try:
-            T, score, extras = self._run(prepared.points, observed, np.random.default_rng(self.seed),
-                                         background=support)
-        except EstimationError as exc:
-            return PoseEstimate.failed(str(exc), time.perf_counter() - t0)
-        return PoseEstimate(np.asarray(T, dtype=np.float64), float(score), time.perf_counter() - t0, extras)
+        return prep.cloud.points, observed, support
 
     def _estimate(self, scene: PointCloud, rng):
+        """On an already prepared scene (``Estimator.estimate``): verified against the same points,
+        so a removed table counts as nothing observed (``estimate_raw`` is the method's own entry)."""
         return self._run(scene.points, scene.points, rng)
+
+    def _scene(self, pts, observed, background=None):
+        """What every stage needs of one image: the prepared points (N, 3), their normals towards the
+        sensor (N, 3), a k-d tree of them and the observed depth image (:class:`DepthView`)."""
+        from types import SimpleNamespace
+
+        from scipy.spatial import cKDTree
+
+        from .ppf import _normals
+
+        pts = np.ascontiguousarray(pts, dtype=np.float64)
+        if len(pts) < int(self.min_scene_points):
+            raise EstimationError(f"scene has {len(pts)} points after its preparation, "
+                                  f"at least {int(self.min_scene_points)} needed")
+        extent = pts.max(axis=0) - pts.min(axis=0)
+        if np.sort(extent)[1] < 1e-4:  # all on a line (or a point): no surface, no normals
+            raise EstimationError(f"scene points span a line ({extent.max() * 1000:.1f} mm): no surface")
+        nrm = _normals(pts, self.normal_radius, viewpoint=np.zeros(3))
+        max_f = grid_focal(observed) if self.sensor_pixels else None
+        view = DepthView(observed, VirtualCamera.for_points(pts, self.pixel_size, max_focal=max_f),
+                         normals_of=(pts, nrm), background=background)
+        return SimpleNamespace(pts=pts, nrm=nrm, tree=cKDTree(pts), view=view)
+
+    def _refine(self, T, stage: str, sc):
+        """``(depth agreement, T)`` after one ICP stage ("icp", "polish" or "fine") from T on scene ``sc``.
+
+        A stage in ``nn_stages`` associates nearest neighbours (:func:`icp`: edges pull across the
+        line of sight), the others project (:meth:`DepthView.icp`). A diverged fit (non-finite, or
+        moved by more than half the diameter) keeps its start.
+        """
+        model, dists = {"icp": (self.icp_model_, self.icp_distances),
+                        "polish": (self.polish_model_, self.polish_distances),
+                        "fine": (self.fine_model_, self.fine_distances)}[stage]
+        if stage in self.nn_stages:
+            U, _, _ = icp(T, *model, sc.pts, sc.nrm, tree=sc.tree, distances=dists, kernel=self.icp_kernel,
+                          iterations=int(self.icp_iterations), max_points=int(self.nn_max_points))
+        else:
+            U, _, _ = sc.view.icp(T, *model, distances=dists, kernel=self.icp_kernel,
+                                  iterations=int(self.icp_iterations), max_window=int(self.icp_window))
+        if not np.isfinite(U).all() or np.linalg.norm(U[:3, 3] - T[:3, 3]) > 0.5 * self.diameter_:
+            U = T
+        return self._agreement(sc.view, U)[0], U
 
     def _run(self, pts, observed, rng, background=None):
         """The stages on the prepared points ``pts`` (N, 3), verified against the ``observed`` points
-        (``background`` (M,) bool: those of the support, where no part can be)."""
+        (M, 3) (``background`` (M,) bool: those of the support, where no part can be).
+
+        Returns ``(T (4, 4), score, extras)``; raises EstimationError."""
         import time
 
         clock = time.perf_counter
@@ -786,19 +980,13 @@ class CoarseToFineEstimator(Estimator):
             timing[name] = round(now - t, 4)
             t = now
 
-        from .ppf import _normals
-
-        from scipy.spatial import cKDTree
-
-        nrm = _normals(pts, 0.004, viewpoint=np.zeros(3))
-        tree = cKDTree(pts)
-        view = DepthView(observed, VirtualCamera.for_points(pts, self.pixel_size), normals_of=(pts, nrm),
-                         background=background)
+        sc = self._scene(pts, observed, background)
+        view = sc.view
         lap("view")
-        hyps = self._ppf_poses(pts, nrm, rng)
+        hyps = self._ppf_poses(sc.pts, sc.nrm, rng)
         lap("ppf")
         if not hyps:
-            raise EstimationError("PPF voting gave no pose")
+            raise EstimationError("PPF voting gave no pose (no scene segment large enough for the model)")
         flips = [np.eye(4), *self.flips_]
         cands = np.stack([H @ F for H, _ in hyps for F in flips])
         segment = np.repeat([lab for _, lab in hyps], len(flips))
@@ -819,18 +1007,7 @@ class CoarseToFineEstimator(Estimator):
         lap("coarse")
 
         def refine(T, stage):
-            model, dists = {"icp": (self.icp_model_, self.icp_distances),
-                            "polish": (self.polish_model_, self.polish_distances),
-                            "fine": (self.fine_model_, self.fine_distances)}[stage]
-            if stage in self.nn_stages:  # nearest-neighbour association: edges pull across the line of sight
-                U, _, _ = icp_nn(T, *model, tree, pts, nrm, distances=dists, kernel=self.icp_kernel,
-                                 iterations=int(self.icp_iterations), max_points=int(self.nn_max_points))
-            else:  # projective association
-                U, _, _ = view.icp(T, *model, distances=dists, kernel=self.icp_kernel,
-                                   iterations=int(self.icp_iterations), max_window=int(self.icp_window))
-            if not np.isfinite(U).all() or np.linalg.norm(U[:3, 3] - T[:3, 3]) > 0.5 * self.diameter_:
-                U = T  # diverged (too few correspondences): keep the start
-            return self._agreement(view, U)[0], U
+            return self._refine(T, stage, sc)
 
         refined = sorted((refine(T, "icp") for T in self._best_shifts(chosen, view)), key=lambda c: -c[0])
         trace = getattr(self, "trace_", None)
@@ -858,6 +1035,8 @@ class CoarseToFineEstimator(Estimator):
                 if s > best_score:
                     best_score, best = s, U
         lap("flips")
+        if not np.isfinite(best_score):
+            raise EstimationError(f"no hypothesis shows {int(self.min_pixels)} pixels in the depth image")
         _, best = refine(best, "fine")
         score, counts = self._agreement(view, best)
         lap("fine")
@@ -952,5 +1131,6 @@ class CoarseToFineEstimator(Estimator):
     def _agreement(self, view, T):
         """``(score, counts)`` of the depth agreement; -inf for a pose showing less than ``min_pixels``."""
         score, counts = view.agreement(T, *self.render_model_, tolerance=self.depth_tolerance,
-                                       miss_weight=self.miss_weight, behind_weight=self.behind_weight)
+                                       miss_weight=self.miss_weight, behind_weight=self.behind_weight,
+                                       soft=self.soft_agreement, footprint=float(self.render_footprint))
         return (score if counts["rendered"] >= int(self.min_pixels) else -np.inf), counts

@@ -11,13 +11,17 @@ model pair in its feature bin, for the model point m1 and the rotation
 alpha = alpha_s - alpha_m: the pose that puts m1 on s_r with n1 along the scene normal.
 Each reference point's accumulator peak is a pose; poses are clustered
 (translation within ``cluster_distance``, rotation within ``cluster_angle``)
-and ranked by the votes of their cluster (Drost et al. Sec. 3.4).
+and ranked by the votes of their cluster (the pose clustering of Drost et al.).
 
-Departures from OpenCV's ``ppf_match_3d`` (what the ``ppf`` method uses): the
-model keeps about ``max_model_points`` points (OpenCV's training time limits
-``ppf`` to 300), each scene pair also votes into the neighbouring alpha bin
-(the quantisation noise of the paper's "Sec. 3.3"), and the table is dense
-(n_dist x n_angle^3 bins) with a CSR list of model pairs per bin.
+Departures from OpenCV's ``ppf_match_3d`` (what the ``ppf`` method uses): the model is
+sampled at the caller's step (``coarse_to_fine`` thins it to 4 % of the diameter, about
+1000-1500 points; OpenCV's training time limits ``ppf`` to 300), a bin holding more than
+``max_bin`` model pairs keeps a random ``max_bin`` of them with a compensating weight (the
+coplanar pairs of a flat face otherwise dominate the voting time), each scene pair also votes
+half into the neighbouring alpha bin (against quantisation noise, as Hinterstoisser et al.
+2016, "Going further with point pair features", spread votes to neighbouring bins), each reference point gives up to ``peaks_per_ref`` peaks, and the table is dense
+(n_dist x n_angle^3 bins) with a CSR list of model pairs per bin. Clustering keeps each
+cluster's most voted pose (no averaging).
 """
 from __future__ import annotations
 
@@ -285,7 +289,7 @@ def vote_ppf(model: PpfModel, scene_points, scene_normals, *, reference_step: in
 
 
 def cluster_poses(poses, votes, *, distance: float, angle: float, centre=None, max_clusters: int = 50):
-    """Greedy clustering of voted poses, best first (Drost et al. Sec. 3.4).
+    """Greedy clustering of voted poses, best first (the pose clustering of Drost et al.).
 
     A pose joins the first cluster (by descending votes) whose seed is within ``distance``
     (m, at the model point ``centre``) and ``angle`` (rad); a cluster's votes are the sum
