@@ -82,8 +82,8 @@ def main(argv=None):
                         feature_times.append(time.perf_counter() - t0)
                     t0 = time.perf_counter()
                     r = est.estimate_features(shared, corr)
-                elif hasattr(est, "estimate_raw"):  # prepares the scene itself: its time holds the preparation
-                    t0 = time.perf_counter() + t_prep
+                elif hasattr(est, "estimate_raw"):  # prepares the scene itself: its own preparation is timed
+                    t0 = time.perf_counter() + t_prep  # (so the shared one is not counted twice)
                     r = est.estimate_raw(raw, args.scene_prep)
                 else:
                     t0 = time.perf_counter()

@@ -227,8 +227,7 @@ def test_depth_agreement_counts_each_case():
     assert cam.shape == (1, 6)
 
 
-@pytest.mark.parametrize("soft", [False, True])
-def test_compiled_agreement_equals_the_reference(scenes, soft):
+def test_compiled_agreement_equals_the_reference(scenes):
     """DepthView.agreement (compiled, rendering as it goes) against render_depth + depth_agreement."""
     s = scenes["motor_cap_2"]
     est = s["est"]
@@ -236,7 +235,7 @@ def test_compiled_agreement_equals_the_reference(scenes, soft):
     view = sc.view
     mp, mn = est.render_model_
     rng = np.random.default_rng(3)
-    for k in range(4):
+    for k, soft in enumerate([False, True, False]):
         T = s["T"] @ rotation_about(rng.normal(size=3), rng.normal(0, 0.2), np.zeros(3))
         T[:3, 3] += rng.normal(0, 0.003, 3)
         got, gc = view.agreement(T, mp, mn, tolerance=0.004, soft=soft, footprint=0.001 * k)

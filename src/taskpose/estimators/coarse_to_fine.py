@@ -605,7 +605,7 @@ def render_depth(T_sensor_model, model_points, model_normals, camera: VirtualCam
     n = np.stack([T[i, 0] * mn[:, 0] + T[i, 1] * mn[:, 1] + T[i, 2] * mn[:, 2] for i in range(3)], axis=1)
     facing = n[:, 0] * p[:, 0] + n[:, 1] * p[:, 1] + n[:, 2] * p[:, 2]
     keep = (p[:, 2] > 1e-6) & (facing < 0.0)
-    # the pixels each point's footprint overlaps, point by point (the compiled loop's order)
+    # the pixels each point's footprint overlaps
     z = np.where(keep, p[:, 2], 1.0)
     uf = camera.f * p[:, 0] / z + camera.cx
     vf = camera.f * p[:, 1] / z + camera.cy
@@ -616,15 +616,19 @@ def render_depth(T_sensor_model, model_points, model_normals, camera: VirtualCam
     v0 = np.maximum(np.floor(vf - half), 0)
     v1 = np.minimum(np.floor(vf + half), rows - 1)
     keep &= (u0 <= u1) & (v0 <= v1)
+    idx = np.flatnonzero(keep)
+    nu, nv = (u1 - u0 + 1)[idx].astype(np.int64), (v1 - v0 + 1)[idx].astype(np.int64)
     pt, pixel = [], []
-    for i in np.flatnonzero(keep):
-        vv, uu = np.meshgrid(np.arange(v0[i], v1[i] + 1), np.arange(u0[i], u1[i] + 1), indexing="ij")
-        pixel.append((vv * cols + uu).ravel().astype(np.int64))
-        pt.append(np.full(vv.size, i))
+    for dv in range(int(nv.max()) if len(idx) else 0):
+        for du in range(int(nu.max())):
+            sel = (dv < nv) & (du < nu)
+            pt.append(idx[sel])
+            pixel.append(((v0[idx[sel]] + dv) * cols + u0[idx[sel]] + du).astype(np.int64))
     if not pt:
         return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros((0, 3))
     pt, pixel = np.concatenate(pt), np.concatenate(pixel)
-    order = np.lexsort((p[pt, 2], pixel))  # by pixel, then depth; stable: the first of equal depths
+    # by pixel, then depth, then point: per pixel the nearest, the first point of equal depths (the kernels' rule)
+    order = np.lexsort((pt, p[pt, 2], pixel))
     first = np.ones(len(order), dtype=bool)
     first[1:] = pixel[order][1:] != pixel[order][:-1]
     win = order[first]
