@@ -770,6 +770,8 @@ class CoarseToFineEstimator(Estimator):
         scene clusters do not vote
     view_range : float, m, observed points farther from the sensor are left out of the depth image
     turn_step_deg : float, degrees, and n_turns : int, the turns of step 5
+    polish_flips : bool, step 5 polishes every flip and turn before comparing it with the polished
+        winner (else only those that already beat it after the first ICP stage)
     normal_radius : float, m, scene normal estimation radius
     min_scene_points : int, fewer prepared scene points is an EstimationError
     seed : int or None, seed of the PPF reference points' offset
@@ -791,7 +793,7 @@ class CoarseToFineEstimator(Estimator):
                  n_turns: int = 3, icp_window: int = 6, nn_stages=("polish", "fine"),
                  icp_iterations: int = 10, nn_max_points: int = 3000, soft_agreement: bool = False,
                  normal_radius: float = 0.004, min_scene_points: int = 30, render_footprint: float = 0.0,
-                 sensor_pixels: bool = False, seed: int | None = 0):
+                 sensor_pixels: bool = False, polish_flips: bool = False, seed: int | None = 0):
         self.n_ppf = n_ppf
         self.ppf_step = ppf_step
         self.ppf_angle_deg = ppf_angle_deg
@@ -832,6 +834,7 @@ class CoarseToFineEstimator(Estimator):
         self.min_scene_points = min_scene_points
         self.render_footprint = render_footprint
         self.sensor_pixels = sensor_pixels
+        self.polish_flips = polish_flips
         self.seed = seed
 
     # ----------------------------------------------------------------- fit
@@ -1034,7 +1037,7 @@ class CoarseToFineEstimator(Estimator):
                                         [:int(self.n_turns)]]
         for k in tries:
             s, U = refine(alts[k], "icp")
-            if s > best_score:
+            if self.polish_flips or s > best_score:  # polished or not, compared with a polished incumbent
                 s, U = refine(U, "polish")
                 if s > best_score:
                     best_score, best = s, U
