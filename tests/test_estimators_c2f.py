@@ -89,8 +89,9 @@ def test_true_pose_outscores_its_half_turns_on_version_2(name, scenes):
     """Given the true pose and each half turn about the model's axes (not one of the part's symmetries),
     each refined by the method's ICP, the depth agreement prefers the true pose by a clear margin.
 
-    Measured (this view): the half turn about z keeps 0.90-0.97 of the true pose's agreement on the
-    version-2 caps and frame, where version 1's ties (test below); the turns about x and y fall below 0.6.
+    Measured (these views): the half turn about z keeps 0.77-0.84 of the true pose's agreement on the
+    version-2 caps and frame (version 1's ties, 0.99: the test below), the turns about x and y fall
+    below zero; the faceplate's half turns about x and z keep 0.97 (its one-sided chamfers and holes).
     """
     s = scenes[name]
     est = s["est"]
@@ -101,7 +102,7 @@ def test_true_pose_outscores_its_half_turns_on_version_2(name, scenes):
         if label in SYMMETRIC_TURNS.get(name, ()):
             continue
         flip = _best_fit_agreement(est, sc, s["T"] @ rotation_about(axis, np.pi, centre))
-        assert flip < 0.985 * true, (name, label, flip / true)
+        assert flip < (0.985 if name == "faceplate" else 0.9) * true, (name, label, flip / true)
 
 
 @pytest.mark.parametrize("name", ("motor_cap_1",))
@@ -114,15 +115,15 @@ def test_version_1_half_turn_about_z_ties(name):
     true = _best_fit_agreement(est, sc, T)
     centre = 0.5 * (mesh.bounds[0] + mesh.bounds[1])
     flip = _best_fit_agreement(est, sc, T @ rotation_about([0, 0, 1], np.pi, centre))
-    assert flip > 0.99 * true, flip / true
+    assert flip > 0.97 * true, flip / true  # measured 0.991
 
 
 # ------------------------------------------------------------------ (b) accuracy on a fixed set
 def test_c2f_within_its_claimed_accuracy_on_rendered_scenes(scenes):
     """Claimed: on single, unoccluded parts ADD < 0.1 d and, where right, millimetre and degree accuracy.
 
-    Measured on these four scenes: te 0.05-0.3 mm, re 0.03-0.3 deg (the dataset's design set: median
-    0.13 mm, 0.09 deg). The bounds are 5x the worst: a regression, not the noise, breaks them.
+    Measured on these four scenes: te 0.03-0.07 mm, re 0.03-0.15 deg, score 0.78-0.92 (the dataset's
+    design set: median 0.13 mm, 0.09 deg where right). The bounds are about 5x the worst.
     """
     for name, s in scenes.items():
         est = s["est"]
@@ -131,7 +132,7 @@ def test_c2f_within_its_claimed_accuracy_on_rendered_scenes(scenes):
         T, Tg = r.T_sensor_model, s["T"]
         assert is_rigid(T)
         te, re = pose_distance(T, Tg, est.symmetries_)
-        assert te < 2e-3 and np.degrees(re) < 1.5, (name, te, np.degrees(re))
+        assert te < 5e-4 and np.degrees(re) < 0.75, (name, te, np.degrees(re))
         pts = s["model"].points[::20]
         add = min(_add(T, Tg @ S, pts) for S in [np.eye(4), *est.symmetries_])
         assert add < 0.1 * s["diam"], name
@@ -139,7 +140,7 @@ def test_c2f_within_its_claimed_accuracy_on_rendered_scenes(scenes):
         assert set(r.extras["timing"]) >= {"view", "ppf", "coarse", "refine", "polish", "flips", "fine"}
 
 
-def test_deterministic_and_parameters_change_the_result_only_through_the_seed(scenes):
+def test_deterministic_for_a_seed(scenes):
     s = scenes["motor_frame"]
     r1, r2 = s["est"].estimate_raw(s["cloud"]), s["est"].estimate_raw(s["cloud"])
     np.testing.assert_array_equal(r1.T_sensor_model, r2.T_sensor_model)
