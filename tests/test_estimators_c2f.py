@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from taskpose.cloud import PointCloud
-from taskpose.dataset.bop import sample_mesh_cloud
+from taskpose.dataset.surface import sample_mesh_cloud
 from taskpose.dataset.camera import D415_848x480, depth_to_points
 from taskpose.dataset.noise import apply_noise
 from taskpose.dataset.render import Renderer, SceneObject
