@@ -43,16 +43,20 @@ def _evaluate(ds, results, out, **kw):
 
 
 def _kill_after(monkeypatch, n):
-    """Make ``write_csv`` raise Killed at its (n+1)-th call: n files written, the rest not."""
-    real, calls = bench.write_csv, []
+    """Make the table writers (``write_csv``, ``write_defects``) raise Killed at their (n+1)-th call
+    in all: n files written, the rest not."""
+    calls = []
 
-    def writer(*a, **k):
-        if len(calls) == n:
-            raise Killed
-        calls.append(a[0])
-        return real(*a, **k)
+    def killing(real):
+        def writer(*a, **k):
+            if len(calls) == n:
+                raise Killed
+            calls.append(a[0])
+            return real(*a, **k)
+        return writer
 
-    monkeypatch.setattr(bench, "write_csv", writer)
+    monkeypatch.setattr(bench, "write_csv", killing(bench.write_csv))
+    monkeypatch.setattr(bench, "write_defects", killing(bench.write_defects))
     return calls
 
 

@@ -257,3 +257,47 @@ def test_evaluation_summary_of_a_newer_version_is_refused(tmp_path):
 
     (tmp_path / "summary.json").write_text(json.dumps({"format": "taskpose-evaluation 2"}))
     _refused_as_newer(lambda: render_report(tmp_path), tmp_path / "summary.json")
+
+
+def test_evaluation_summary_round_trip_and_version(tmp_path):
+    import json
+
+    from taskpose.evaluation.outputs import SUMMARY_FORMAT, SUMMARY_VERSION, read_summary, write_summary
+
+    doc = {"format": SUMMARY_FORMAT, "version": SUMMARY_VERSION, "aggregates": [{"avg_p": 0.5}], "log": []}
+    write_summary(tmp_path / "summary.json", doc)
+    assert read_summary(tmp_path) == doc
+    assert (tmp_path / "summary.json").read_text() == json.dumps(doc, indent=1)  # the bytes evaluate wrote before
+    with pytest.raises(ValueError):
+        write_summary(tmp_path / "summary.json", {"aggregates": []})
+    (tmp_path / "summary.json").write_text(json.dumps({**doc, "version": 2}))
+    _refused_as_newer(lambda: read_summary(tmp_path), tmp_path / "summary.json")
+
+
+def test_defects_round_trip_version_and_an_older_file(tmp_path):
+    from taskpose.evaluation.outputs import DEFECTS_FORMAT, read_defects, write_defects
+
+    rows = [{"method": "gc", "file": "gc.csv", "row": 7, "kind": "not_rigid", "message": "R is not a rotation, a, b"}]
+    path = write_defects(tmp_path / "defects.csv", rows)
+    back = read_defects(path)
+    assert back == [{k: str(v) for k, v in rows[0].items()}]
+    assert read_defects(tmp_path / "none.csv") == []
+    old = tmp_path / "old.csv"  # written before defects.csv named its format: version 1
+    old.write_text("method,file,row,kind,message\r\ngc,gc.csv,7,not_rigid,bad\r\n")
+    assert read_defects(old)[0]["kind"] == "not_rigid"
+    _bump(path, DEFECTS_FORMAT, "taskpose-defects 2")
+    _refused_as_newer(lambda: read_defects(path), path)
+
+
+def test_execution_summary_round_trip_and_version(tmp_path):
+    import json
+
+    from taskpose.evaluation.truth import read_execution_summary, write_execution_summary
+
+    path = write_execution_summary(tmp_path / "execution.json", {"attempts_run": 3, "per_task": {"task1": {}}})
+    doc = read_execution_summary(path)
+    assert doc["format"] == "taskpose-execution" and doc["version"] == 1 and doc["attempts_run"] == 3
+    path.write_text(json.dumps({"format": "taskpose-execution", "attempts_run": 3}))  # before it had a version
+    assert read_execution_summary(path)["attempts_run"] == 3
+    path.write_text(json.dumps({"format": "taskpose-execution", "version": 2}))
+    _refused_as_newer(lambda: read_execution_summary(path), path)

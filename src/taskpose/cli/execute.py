@@ -38,6 +38,7 @@ def execution_kwargs(args) -> dict:
 
 
 def register(subparsers) -> None:
+    # a parser with its help prose: alike in shape to the other commands' (validate's), no logic
     p = subparsers.add_parser(
         "execute", help="run each estimate's grasp in the task's cell (the executed truth)",
         description="For every estimate of the results files, the grasp residual that `evaluate` scores is run "

@@ -266,6 +266,8 @@ def _render_agreement(mp, mn, T, f, cx, cy, H, W, obs_z, obs_n, obs_bg, zbuf, nb
     (:func:`render_depth`)."""
     n_t = 0
     for i in range(len(mp)):
+        # the point and normal transformed and projected inline, as in the other kernels:
+        # each kernel is one compiled loop (deliberate repetition; a call per point costs)
         px = T[0, 0] * mp[i, 0] + T[0, 1] * mp[i, 1] + T[0, 2] * mp[i, 2] + T[0, 3]
         py = T[1, 0] * mp[i, 0] + T[1, 1] * mp[i, 1] + T[1, 2] * mp[i, 2] + T[1, 3]
         pz = T[2, 0] * mp[i, 0] + T[2, 1] * mp[i, 1] + T[2, 2] * mp[i, 2] + T[2, 3]
@@ -332,6 +334,8 @@ def _coarse_kernel(poses, mp, mn, f, cx, cy, H, W, obs_z, obs_bg, tol, miss_w, b
         T = poses[q]
         score = 0.0
         for i in range(len(mp)):
+            # the point and normal transformed and projected inline, as in the other kernels:
+            # each kernel is one compiled loop (deliberate repetition; a call per point costs)
             px = T[0, 0] * mp[i, 0] + T[0, 1] * mp[i, 1] + T[0, 2] * mp[i, 2] + T[0, 3]
             py = T[1, 0] * mp[i, 0] + T[1, 1] * mp[i, 1] + T[1, 2] * mp[i, 2] + T[1, 3]
             pz = T[2, 0] * mp[i, 0] + T[2, 1] * mp[i, 1] + T[2, 2] * mp[i, 2] + T[2, 3]
@@ -391,6 +395,8 @@ def _icp_projective(mp, mn, T0, f, cx, cy, H, W, obs_z, obs_xyz, obs_n, obs_bg, 
         sse = 0.0
         J = np.zeros(6)
         for i in range(len(mp)):
+            # the point and normal transformed and projected inline, as in the other kernels:
+            # each kernel is one compiled loop (deliberate repetition; a call per point costs)
             px = T[0, 0] * mp[i, 0] + T[0, 1] * mp[i, 1] + T[0, 2] * mp[i, 2] + T[0, 3]
             py = T[1, 0] * mp[i, 0] + T[1, 1] * mp[i, 1] + T[1, 2] * mp[i, 2] + T[1, 3]
             pz = T[2, 0] * mp[i, 0] + T[2, 1] * mp[i, 1] + T[2, 2] * mp[i, 2] + T[2, 3]

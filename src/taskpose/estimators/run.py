@@ -58,6 +58,8 @@ RESUME_KEYS = ("method", "params", "dataset")
 class RunSummary:
     """What ``run_estimation`` did: ``estimated`` new poses, ``failed`` new failures, ``skipped`` done before."""
 
+    # a record of fields, alike in shape to other frozen records (dataset.types.Target), no logic
+
     out: Path
     failures: Path
     estimated: int

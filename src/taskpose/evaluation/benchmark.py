@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import csv
 import datetime as _dt
-import json
 import math
 import platform
 import sys
@@ -36,11 +35,11 @@ from ..parallel import progress_bar
 from . import figures as figs
 from . import manifest, tables
 from ..results import failures_path, read_failures, read_results
+from .outputs import SUMMARY_FORMAT, SUMMARY_VERSION, write_defects, write_summary
 from .scoring import SCORE_COLUMNS, SETTINGS, EvaluationContext, score_results, summarize, unique_names
 
 __all__ = ["evaluate", "benchmark", "versions", "dataset_facts", "task_facts", "write_csv", "jsonable"]
 
-SUMMARY_VERSION = 1
 
 
 def versions() -> dict:
@@ -417,7 +416,7 @@ def _evaluate(dataset, results, out, *, models, targets, n_boot, seed, bop_error
     run = manifest.begin(out)
     written = ["scores.csv", "defects.csv", "summary.csv", "table.md", "table.tex", "table.txt"]
     write_csv(out / "scores.csv", rows, SCORE_COLUMNS)
-    write_csv(out / "defects.csv", defects, ("method", "file", "row", "kind", "message"))
+    write_defects(out / "defects.csv", defects)
     aggregates = summarize(rows, n_boot=n_boot, seed=seed)
     agg_cols = list(aggregates[0]) if aggregates else ["method", "task", "setting"]
     write_csv(out / "summary.csv", aggregates, agg_cols)
@@ -450,7 +449,7 @@ def _evaluate(dataset, results, out, *, models, targets, n_boot, seed, bop_error
                 drawn.extend(str(p.relative_to(out)) for p in fn(data, out / "figures" / name))
             except Exception as exc:  # a figure that fails is logged, not fatal
                 log.append(f"figure {name}: {type(exc).__name__}: {exc}")
-    doc = {"format": "taskpose-evaluation", "version": SUMMARY_VERSION, "run": run,
+    doc = {"format": SUMMARY_FORMAT, "version": SUMMARY_VERSION, "run": run,
            "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
            "parameters": {"n_boot": n_boot, "seed": seed, "bop_errors": bop_errors, "model_points": model_points,
                           "max_points": max_points, "settings": list(SETTINGS), "p_success": 0.9,
@@ -463,8 +462,7 @@ def _evaluate(dataset, results, out, *, models, targets, n_boot, seed, bop_error
     if truth is not None:
         doc["truth"] = truth
     doc = jsonable({**doc, **(extra or {})})
-    with atomic_write(out / "summary.json") as fh:  # the last output: the manifest follows
-        json.dump(doc, fh, indent=1)
+    write_summary(out / "summary.json", doc)  # the last output: the manifest follows
     return doc, [*written, *(p.replace("\\", "/") for p in drawn), "summary.json"]
 
 

@@ -44,7 +44,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import InputError
-from ..files import atomic_write, exclusive_lock, sha256_file
+from ..files import exclusive_lock, sha256_file
 from ..parallel import progress_bar
 from ..sampling.plan import AttemptPlan, describe_option, log_cell, open_attempt_log
 from ..sampling.runner import Job
@@ -293,7 +293,7 @@ def execute(dataset, results, out, *, trials: int = 10, seed: int = 0, outside: 
     from ..sampling.runner import SetupCache, options_key
     from ..results import read_results
     from .scoring import unique_names
-    from .truth import write_executed
+    from .truth import write_executed, write_execution_summary
 
     if int(trials) < 1:
         raise InputError(f"need at least 1 trial per estimate, got {trials}", field="trials")
@@ -342,9 +342,7 @@ def execute(dataset, results, out, *, trials: int = 10, seed: int = 0, outside: 
     summary = _summary(table, meta, run, seconds)
     summary["executed"] = {"file": executed_path.name, "sha256": sha256_file(executed_path),
                            "size": executed_path.stat().st_size}
-    with atomic_write(summary_path) as fh:
-        json.dump(summary, fh, indent=1)
-        fh.write("\n")
+    write_execution_summary(summary_path, summary)
     return ExecutionResult(rows=table, log=log_path, executed=executed_path, summary=summary_path,
                            attempts_run=run, seconds=seconds)
 
@@ -411,7 +409,7 @@ def _summary(table, meta, run, seconds) -> dict:
             if not r["inside"]:
                 d["outside_executed"] += r["trials"]
                 d["outside_successes"] += r["successes"]
-    return {"format": "taskpose-execution", "parameters": {k: v for k, v in meta.items()
+    return {"parameters": {k: v for k, v in meta.items()
                                                            if not k.startswith(("T_marker_grasp.",))},
             "attempts_run": run, "seconds": seconds,
             "attempts_per_second": run / seconds if seconds > 0 else None, "per_task": per}

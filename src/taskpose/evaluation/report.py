@@ -12,17 +12,14 @@ input (method names, file names, task names, messages) is HTML-escaped.
 from __future__ import annotations
 
 import base64
-import csv
 import json
 import math
 from html import escape
 from pathlib import Path
 
-from ..errors import InputError
 from ..files import atomic_write
-from ..formats import check_format
-from ..inputs import parse_json, read_text
 from . import tables
+from .outputs import read_defects, read_summary
 
 __all__ = ["render_report", "write_report"]
 
@@ -486,22 +483,9 @@ def render_report(folder, title=None) -> str:
     from . import manifest
 
     folder = Path(folder)
-    path = folder / "summary.json"
-    if not path.is_file():
-        raise InputError("no summary.json: run `taskpose evaluate` into this folder first", path=folder)
-    doc = parse_json(read_text(path, "summary"), path)
-    if not isinstance(doc, dict):
-        raise InputError("not a taskpose evaluation summary", path=path)
-    fmt = doc.get("format")
-    if isinstance(fmt, str) and len(fmt.split()) == 1 and "version" in doc:  # the summary keeps its version apart
-        fmt = f"{fmt} {doc['version']}"
-    check_format(fmt, "taskpose-evaluation", path=path, what="a taskpose evaluation summary", required=True,
-                 json=True)
+    doc = read_summary(folder)
     set_notes = manifest.check(folder, doc)
-    defects = []
-    if (folder / "defects.csv").is_file():
-        with open(folder / "defects.csv", newline="") as fh:
-            defects = list(csv.DictReader(fh))
+    defects = read_defects(folder / "defects.csv")
     ds = doc.get("dataset", {})
     title = title or "taskpose evaluation"
     tasks_html = []

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 from pathlib import Path
 
@@ -115,6 +116,40 @@ def write_executed(path, rows, meta) -> None:
         fh.write(head + buf.getvalue())
 
 
+EXECUTION_SUMMARY_FORMAT = "taskpose-execution"
+EXECUTION_SUMMARY_VERSION = 1
+
+
+def write_execution_summary(path, summary: dict) -> Path:
+    """``execution.json`` (``execute``'s counts, speed and the record of its ``executed.csv``),
+    atomically, with its format and version."""
+    doc = {"format": EXECUTION_SUMMARY_FORMAT, "version": EXECUTION_SUMMARY_VERSION,
+           **{k: v for k, v in summary.items() if k not in ("format", "version")}}
+    path = Path(path)
+    with atomic_write(path) as fh:
+        json.dump(doc, fh, indent=1)
+        fh.write("\n")
+    return path
+
+
+def read_execution_summary(path) -> dict:
+    """``execution.json``, its format and version checked (a file without a version is version 1).
+
+    Raises
+    ------
+    InputError : not JSON, another format, a newer version
+    """
+    doc = read_json(path, "execution summary")
+    if not isinstance(doc, dict):
+        raise InputError("not an execution summary (a JSON object)", path=path)
+    fmt = doc.get("format")
+    if isinstance(fmt, str) and len(fmt.split()) == 1 and "version" in doc:
+        fmt = f"{fmt} {doc['version']}"
+    check_format(fmt, EXECUTION_SUMMARY_FORMAT, path=path, what="an execution summary", required=True, json=True,
+                 versions=(EXECUTION_SUMMARY_VERSION,))
+    return doc
+
+
 def check_execution_set(executed_path) -> None:
     """Refuse an ``executed.csv`` of an ``execute`` folder that is not the one its ``execution.json`` describes.
 
@@ -137,8 +172,8 @@ def check_execution_set(executed_path) -> None:
     if not summary.is_file():
         raise InputError(f"executed.csv has no execution.json beside it: the execute run was killed between "
                          f"the two; {again}", path=folder)
-    doc = read_json(summary, "execution summary")
-    want = doc.get("executed") if isinstance(doc, dict) else None
+    doc = read_execution_summary(summary)
+    want = doc.get("executed")
     if want is None:
         return  # written before execution.json recorded its executed.csv
     if (not isinstance(want, dict) or want.get("size") != path.stat().st_size
