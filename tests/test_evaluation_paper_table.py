@@ -50,7 +50,7 @@ def test_rows_put_published_paper_faithful_and_improved_side_by_side():
     assert all(r["method"] != "ppf" for r in rows)  # not one of the paper's six
 
 
-def test_ranking_agreement_matches_scipy_and_lists_the_inversions():
+def test_ranking_agreement_correlates_average_ranks_and_lists_the_inversions():
     paper = {"task1": {"GC": [0] * 3 + [0.19, 0, 0, 0], "HG": [0] * 3 + [0.26, 0, 0, 0],
                        "SI": [0] * 3 + [0.0, 0, 0, 0], "ST": [0] * 3 + [0.01, 0, 0, 0],
                        "NNSR": [0] * 3 + [0.0, 0, 0, 0], "RANSAC": [0] * 3 + [0.0, 0, 0, 0]}}
@@ -65,17 +65,19 @@ def test_ranking_agreement_matches_scipy_and_lists_the_inversions():
     order = list(pt.PAPER_METHODS.values())
     by = {"GC": 0.4, "HG": 0.3, "SI": 0.1, "ST": 0.05, "NNSR": 0.0, "RANSAC": 0.02}
     pub = {m: paper["task1"][m][3] for m in order}
-    rho = stats.spearmanr([by[m] for m in order], [pub[m] for m in order]).statistic
+    # Spearman's ρ with ties: Pearson's correlation of the average ranks
+    rho = np.corrcoef(stats.rankdata([by[m] for m in order]), stats.rankdata([pub[m] for m in order]))[0, 1]
     assert b["spearman_rho"] == pytest.approx(rho)
     # the paper: HG > GC and ST > SI, ours the other way; its ties (SI = NNSR = RANSAC) do not count
     assert sorted(b["inversions"]) == [("HG", "GC"), ("ST", "SI")]
 
 
-def test_average_ranks_equal_scipys_on_random_ties():
+def test_rank_correlation_is_the_textbook_formula_without_ties():
     rng = np.random.default_rng(0)
-    for _ in range(50):
-        v = list(rng.integers(0, 4, 7).astype(float))
-        np.testing.assert_allclose(pt._ranks(v), stats.rankdata([-x for x in v]))
+    for _ in range(20):
+        a, b = rng.permutation(6).astype(float), rng.permutation(6).astype(float)
+        d = stats.rankdata(-a) - stats.rankdata(-b)
+        assert pt._spearman(list(a), list(b)) == pytest.approx(1 - 6 * np.sum(d ** 2) / (6 * (36 - 1)))
 
 
 def test_a_constant_side_has_no_rank_correlation():

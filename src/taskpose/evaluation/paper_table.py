@@ -98,30 +98,13 @@ def comparison_rows(aggregates, paper=None) -> list[dict]:
     return rows
 
 
-def _ranks(values):
-    """Average ranks (1 = largest), ties sharing the mean of their ranks."""
-    order = sorted(range(len(values)), key=lambda i: -values[i])
-    ranks = [0.0] * len(values)
-    i = 0
-    while i < len(order):
-        j = i
-        while j + 1 < len(order) and values[order[j + 1]] == values[order[i]]:
-            j += 1
-        for k in range(i, j + 1):
-            ranks[order[k]] = 0.5 * (i + j) + 1.0
-        i = j + 1
-    return ranks
+def _spearman(a, b) -> float:
+    """Spearman's ρ (ties take average ranks); NaN when either side is constant."""
+    if len(set(a)) < 2 or len(set(b)) < 2:
+        return math.nan
+    from scipy import stats
 
-
-def _spearman(a, b):
-    """Spearman's ρ: Pearson's correlation of the average ranks; NaN when either side is constant."""
-    ra, rb = _ranks(a), _ranks(b)
-    n = len(ra)
-    ma, mb = sum(ra) / n, sum(rb) / n
-    sab = sum((x - ma) * (y - mb) for x, y in zip(ra, rb))
-    saa = sum((x - ma) ** 2 for x in ra)
-    sbb = sum((y - mb) ** 2 for y in rb)
-    return sab / math.sqrt(saa * sbb) if saa > 0 and sbb > 0 else math.nan
+    return float(stats.spearmanr(a, b).statistic)
 
 
 def ranking_agreement(aggregates, run: str = "as the paper ran it", paper=None) -> list[dict]:
