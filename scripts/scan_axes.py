@@ -7,7 +7,8 @@ For every task, axis and side, ``--trials`` attempts at each fraction of Table 1
 - ``f50``: the fraction of the limit where the success rate falls below 50 % (linear between the
   points, walking out from the canonical grasp; ``>max`` when it never does);
 - ``width``: the distance from 90 % to 10 % success (the transition's width), in the axis' units
-  (mm or degrees), and as a fraction of the limit.
+  (mm or degrees), and as a fraction of the limit;
+- with ``--canonical N``, N attempts at the canonical grasp per task (axis ``canonical``).
 
 Usage::
 
@@ -56,6 +57,8 @@ def main(argv=None):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--setup-options", default="{}")
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--canonical", type=int, default=0,
+                   help="attempts at the canonical grasp per task, all noise on (Table 1's check: all succeed)")
     a = p.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -78,6 +81,10 @@ def main(argv=None):
                             jobs.append(Job(task, "sim", options, T, a.seed, index, tuple(theta)))
                             owner[index] = (axis, side, f, float(theta[k]))
                             index += 1
+            for _ in range(a.canonical):
+                jobs.append(Job(task, "sim", options, T, a.seed, index, (0.0,) * 6))
+                owner[index] = ("canonical", "", 0.0, 0.0)
+                index += 1
             tally = {}
             for att in run_jobs(executor, jobs, setups=setups):
                 key = owner[att.index]
@@ -87,10 +94,10 @@ def main(argv=None):
                 rows.append({"task": name, "axis": key[0], "side": key[1], "fraction": key[2], "value": key[3],
                              "trials": n, "successes": s, "invalid": inv, "rate": s / n if n else math.nan})
             print(f"{name}: {index} attempts, {time.perf_counter() - t0:.0f} s", flush=True)
-    with open(out / "scan.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+            with open(out / "scan.csv", "w", newline="") as fh:  # after every task: a long scan keeps its tasks
+                w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+                w.writeheader()
+                w.writerows(rows)
     summary = []
     for name in a.tasks.split(","):
         task = load_task(name)
@@ -108,6 +115,9 @@ def main(argv=None):
         w = csv.DictWriter(fh, fieldnames=list(summary[0]))
         w.writeheader()
         w.writerows(summary)
+    for r in rows:
+        if r["axis"] == "canonical":
+            print(f"{r['task']} canonical grasp: {r['successes']}/{r['trials']} succeed ({r['invalid']} invalid)")
     for s in summary:
         print(f"{s['task']} {s['axis']}{s['side']} limit {s['limit']:.2f}  f50 {s['f50']:.2f}  "
               f"width {s['width']:.3f} ({s['width_fraction']:.2f})  rates {s['rates']}")

@@ -345,7 +345,13 @@ def _features_v2(name: str) -> tuple:
 #: The version-2 features of each part (name -> tuple of :class:`Feature`); the faceplate has none.
 FEATURES_V2 = {name: _features_v2(name) for name in PART_NAMES}
 
-_SPECS_V2 = {name: (replace(s, features=FEATURES_V2[name]) if isinstance(s, FlangedPart) else s)
+#: Version 2's lead-ins, besides its features: motor cap 1's anti-rotation hole has a 0.1 mm
+#: edge break (0.5 mm: its yaw limit, Table 1's 0.5 degrees, was captured to beyond 1 degree),
+#: the motor frame's a 1.0 mm chamfer (1.2).
+_LEAD_INS_V2 = {"motor_cap_1": {"hole_chamfer": 0.0001}, "motor_frame": {"hole_chamfer": 0.0010}}
+
+_SPECS_V2 = {name: (replace(s, features=FEATURES_V2[name], **_LEAD_INS_V2.get(name, {}))
+                    if isinstance(s, FlangedPart) else s)
              for name, s in _SPECS.items()}
 
 
@@ -365,7 +371,8 @@ def _check_version(version) -> int:
 def part_spec(name: str, version: int = DEFAULT_PART_VERSION):
     """The dimensional specification (:class:`FlangedPart` or :class:`PlatePart`) of a part.
 
-    Version 2 differs from version 1 only in ``features`` (module docstring, Versions).
+    Version 2 differs from version 1 in ``features`` (module docstring, Versions) and in the
+    lead-ins of its hole or spigot (``_LEAD_INS_V2``).
     """
     _check_name(name)
     return (_SPECS if _check_version(version) == 1 else _SPECS_V2)[name]

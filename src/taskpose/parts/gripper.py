@@ -13,7 +13,7 @@ is at ``(0, 0, -tcp_offset)`` in it. All lengths are metres.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -54,6 +54,8 @@ class FingerSpec:
         rotated about y then brings the tip's inner edge, not its outer corner, onto the flange
     swivel : the pads are rubber domes on swivel inserts: the part turns about the closing axis
         under a small torque (the dome's torsional friction only), see ``taskpose.sim.model``
+    right_drop : the right finger (+x) mounted this much lower than the left (m): its tip is
+        ``right_drop`` nearer the flange, so a grasp tilted about +y (right tip down) crashes sooner
     length : finger length from the housing's underside to the tip (m)
     thickness : finger thickness along x (m); width : along y (m)
     """
@@ -73,6 +75,7 @@ class FingerSpec:
     tip_taper: float = 0.004
     bevel: float = 0.0
     swivel: bool = False
+    right_drop: float = 0.0
 
 
 _MARGIN = {"motor_cap_1": 0.0060, "motor_frame": 0.0038, "motor_cap_2": 0.0045, "faceplate": 0.0040}
@@ -87,8 +90,29 @@ _BEVEL = {"motor_cap_2": 0.008}
 _SWIVEL = {"motor_cap_1"}
 
 
-def finger_spec(name: str) -> FingerSpec:
-    """The finger designed for part ``name``."""
+def finger_spec(name: str, design: dict | None = None) -> FingerSpec:
+    """The finger designed for part ``name``.
+
+    ``design`` changes the default design: FingerSpec fields (``margin``, ``tip_half_y``,
+    ``right_drop``, ...) and ``tip_raise`` (m), the tips shortened by this much (the gap to the
+    flange grows by it; the TCP, at the pads' centre, stays). A cell's calibrated fingers are
+    such a dict (``taskpose.sim.calibration``).
+    """
+    f = _default_finger(name)
+    if not design:
+        return f
+    design = dict(design)
+    raise_ = float(design.pop("tip_raise", 0.0))
+    unknown = set(design) - set(FingerSpec.__dataclass_fields__)
+    if unknown:
+        raise ValueError(f"finger design for {name!r}: unknown fields {sorted(unknown)}")
+    f = replace(f, **design)
+    if raise_:
+        f = replace(f, tip=f.tip - raise_, length=f.length - raise_)
+    return f
+
+
+def _default_finger(name: str) -> FingerSpec:
     s = part_spec(name)
     if isinstance(s, FlangedPart):
         above = s.top + 0.012  # housing underside 12 mm above the boss top
@@ -108,9 +132,9 @@ def finger_spec(name: str) -> FingerSpec:
                       tip=tip, length=above + tip, width=0.116, tip_half_y=_TIP_HALF_Y[name], tip_taper=0.0)
 
 
-def tcp_offset(name: str, gripper: GripperSpec = PGN100) -> float:
+def tcp_offset(name: str, gripper: GripperSpec = PGN100, design: dict | None = None) -> float:
     """Distance from the effector flange down to the TCP (m) for part ``name``'s fingers."""
-    f = finger_spec(name)
+    f = finger_spec(name, design)
     return f.length - f.tip + gripper.housing[2]
 
 
@@ -121,16 +145,16 @@ def housing_pieces(name: str, gripper: GripperSpec = PGN100) -> list[ConvexPiece
                                      -hz, 0.0), "housing")]
 
 
-def finger_pieces(name: str) -> tuple[list[ConvexPiece], dict]:
+def finger_pieces(name: str, design: dict | None = None) -> tuple[list[ConvexPiece], dict]:
     """The left finger (at -x, closing towards +x) in the TCP frame, jaw open.
 
     Returns
     -------
     pieces : list of ConvexPiece (the finger body)
     pad : dict with the pad's primitive: ``{"type": "sphere"|"box", "pos": (3,), "size": (...)}``
-        (the right finger is the mirror image x -> -x)
+        (the right finger is the mirror image x -> -x, ``right_drop`` lower)
     """
-    f = finger_spec(name)
+    f = finger_spec(name, design)
     face = -(f.w + f.margin + f.protrusion)      # inner face of the finger
     x0, x1 = face - f.thickness, face
     z0, z1 = -f.tip, -f.tip + f.length

@@ -61,7 +61,6 @@ import numpy as np
 from .. import se3
 from ..errors import InputError
 from ..parts.catalog import DEFAULT_PART_VERSION, _check_version
-from ..parts.gripper import finger_spec
 from ..setups.protocol import Check, StageOutcome
 from ..tasks import Task
 from .controllers import CB3_CONTROL_RATE, UR5_JOINT_ACCELERATION, UR5_JOINT_SPEED, SlidesArm, UR5Arm
@@ -76,8 +75,9 @@ __all__ = ["MujocoCell", "CellOptions", "UR5Arm", "SlidesArm", "VERSION", "UR5_J
 VERSION = "2"
 #: The UR5 cell's own version: D415 camera and calibrated hand-eye, flange seated on its face,
 #: finger tips in contact for the whole attempt, the UR5's datasheet repeatability; (4) the marker
-#: detected in a window of the D415 image (``model.MARKER_ROI_UR5``).
-UR5_CELL_VERSION = "4"
+#: detected in a window of the D415 image (``model.MARKER_ROI_UR5``); (5) its fingers, blocks and
+#: release heights calibrated to Table 1 (``taskpose.sim.calibration``).
+UR5_CELL_VERSION = "5"
 
 
 def _trans(x=0.0, y=0.0, z=0.0):
@@ -184,11 +184,11 @@ class MujocoCell:
             self.version = f"{UR5_CELL_VERSION}-{o.arm}-parts{o.parts_version}"
         self.model, self.data = self.physics.model, self.physics.data
         self.layout, self.spec = self.physics.layout, self.physics.spec
-        self.finger = finger_spec(self.part)
         self.controller = UR5Arm(self.physics, o) if o.arm == "ur5" else SlidesArm(self.physics, o)
         self.arm = self.controller if o.arm == "ur5" else None
         self.T_model_marker = _trans(z=self.spec.top + 0.0002)
         self.program = RobotProgram(self.physics, self.controller, o, self.T_model_marker)
+        self.finger = self.program.finger
         self.T_effector_tcp = self.program.T_effector_tcp
         self.T_world_target = self.program.T_world_target
         self.install_goal = self.program.install_goal

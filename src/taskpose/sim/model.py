@@ -40,6 +40,7 @@ from ..parts.catalog import FlangedPart
 from ..parts.collision import ConvexPiece, part_collision
 from ..parts.fixtures import CONTAINER, container, motor_block, start_stand
 from ..parts.gripper import PGN100, finger_pieces, finger_spec, housing_pieces, tcp_offset
+from .calibration import block_design, finger_design
 
 __all__ = ["CellLayout", "cell_layout", "build_xml", "compile_model", "MARKER_TEXTURE_PIXELS", "ARMS",
            "T_FLANGE_HAND", "ur5_base_pose", "ur5_home", "ur5_controller_xml"]
@@ -259,7 +260,8 @@ def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides",
 
     layout = layout or cell_layout(part, arm)
     s = part_spec(part, parts_version)
-    f = finger_spec(part)
+    design = finger_design(part, arm)
+    f = finger_spec(part, design)
     files = {}
     assets = []
     col = 'group="3"'
@@ -318,7 +320,7 @@ def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides",
                               visual=True),
                  '</body>']
     if isinstance(s, FlangedPart):
-        target_pieces = motor_block(part)
+        target_pieces = motor_block(part, block_design(part, arm))
     else:
         target_pieces = container()
     target_xml = [f'<body name="target" pos="{_fmt(layout.target)}">',
@@ -327,9 +329,9 @@ def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides",
                   '</body>']
 
     # --- gripper: mocap arm, compliant flange, hand with force sensor, two jaws
-    L = tcp_offset(part)
+    L = tcp_offset(part, design=design)
     hx, hy, hz = PGN100.housing
-    fingers, pad = finger_pieces(part)
+    fingers, pad = finger_pieces(part, design)
     g_attr = f'{col} solref="{_SOLREF_HARD}" solimp="{hard}" friction="0.3 0.005 0.0001"'
     pad_friction = _SWIVEL_FRICTION if f.swivel else _PAD_FRICTION
     pad_attr = (f'{col} solref="{_SOLREF_PAD}" solimp="{_SOLIMP_PAD}" friction="{pad_friction}" condim="4" '
@@ -351,7 +353,8 @@ def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides",
         axis = f"{sign:g} 0 0"
         # jaw, piston share and finger: 0.25 kg moving with each jaw (a body mass, so the wrist
         # sensor sees its inertia; joint armature would not be)
-        return [f'<body name="finger_{side}" pos="0 0 {-L:.6g}"{extra}>',
+        drop = f.right_drop if side == "r" else 0.0
+        return [f'<body name="finger_{side}" pos="0 0 {-L - drop:.6g}"{extra}>',
                 f'<inertial pos="{sign * -(f.w + f.margin + 0.008):.6g} 0 {0.5 * f.length - f.tip:.6g}" mass="0.25" '
                 'diaginertia="1e-4 1e-4 3e-5"/>',
                 f'<joint name="jaw_{side}" type="slide" axis="{axis}" range="0 {PGN100.stroke:.6g}" '

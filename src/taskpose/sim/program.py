@@ -38,6 +38,10 @@ How the program fails, by design of the parts, fingers and fixtures
 - Task 4: the long jaws come down on the start posts (ty), the finger tips on the
   table (tz < 0) or the pads above the plate (tz > 0, dropped), the tilted
   fingers on the pedestal; the plate must come to rest inside the container.
+
+The UR5 cell places these mechanisms by its calibrated geometry
+(:mod:`taskpose.sim.calibration`: margins, tip widths, a lower right finger, release
+heights, the blocks' lead-ins), so that each fails at or inside its Table 1 limit.
 """
 from __future__ import annotations
 
@@ -48,6 +52,7 @@ import numpy as np
 from .. import se3
 from ..parts.catalog import FlangedPart
 from ..parts.gripper import PGN100, finger_spec, tcp_offset
+from .calibration import finger_design, release_height
 
 __all__ = ["RobotProgram", "RELEASE_HEIGHT", "FINAL_APPROACH", "OBSERVE_CONTAINER"]
 
@@ -99,9 +104,11 @@ class RobotProgram:
 
         self.physics, self.controller, self.options = physics, controller, options
         self.part, self.spec, self.layout = physics.part, physics.spec, physics.layout
-        self.finger = finger_spec(self.part)
+        design = finger_design(self.part, physics.arm_name)
+        self.finger = finger_spec(self.part, design)
         self.flanged = isinstance(self.spec, FlangedPart)
-        self.T_effector_tcp = _trans(z=-tcp_offset(self.part))
+        self.T_effector_tcp = _trans(z=-tcp_offset(self.part, design=design))
+        self.release_height = release_height(self.part, physics.arm_name) or RELEASE_HEIGHT.get(self.part)
         self.T_world_target = _trans(*self.layout.target)
         self.install_goal = installed_offset(self.part) if self.flanged else np.eye(4)
         self.T_model_marker = T_model_marker
@@ -135,7 +142,7 @@ class RobotProgram:
         if self.flanged:
             T_world_model = self.T_world_target @ self.install_goal
             h = self.options.release_height
-            return _trans(z=RELEASE_HEIGHT[self.part] if h is None else h) @ T_world_model
+            return _trans(z=self.release_height if h is None else h) @ T_world_model
         return self.T_world_target @ _trans(z=self.options.drop_height - self.spec.bottom)
 
     # ------------------------------------------------------------------ stages

@@ -1,0 +1,63 @@
+"""The UR5 cell's geometry calibrated to the paper's Table 1: fingers and release heights.
+
+The paper's limits (Table 1) are where its real cell's tasks always failed.
+Here each side of each axis fails by a mechanism of the cell's geometry (the
+finger landing on the part, the tips crashing onto the flange, the part pressed
+onto its block before the jaws open; ``taskpose.sim.program`` lists them), and
+the values below place those mechanisms so that at every Table 1 limit the
+task fails: a calibration of the cell's geometry, named as such. Inside the
+limits, where a side fails is what the physics gives (the README's limit
+table reports it as a fraction of the limit).
+
+Each entry says which side it sets. The slides cell keeps the default designs
+(``taskpose.parts.gripper``) and ``program.RELEASE_HEIGHT``, so its shipped data
+stay reproducible.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+__all__ = ["FINGERS", "RELEASE_HEIGHT", "BLOCKS", "finger_design", "release_height", "block_design"]
+
+#: Per part, changes to the default finger design (``parts.gripper.finger_spec``'s ``design``).
+FINGERS = {
+    # tx-: the jaws open 4.2 mm per side (default 6): beyond it a dome lands on the boss
+    # rx: tips 4.5 mm either side of the closing axis (2.5): their corners reach the flange
+    "motor_cap_1": {"margin": 0.0042, "tip_half_y": 0.0045},
+    # tx-: 2.6 mm (3.8); rx: tips 14 mm either side (5); ry+: the right finger 0.45 mm lower
+    "motor_frame": {"margin": 0.0026, "tip_half_y": 0.014, "right_drop": 0.00045},
+    # ry+: the right finger 0.3 mm lower
+    "motor_cap_2": {"right_drop": 0.0003},
+    # tx-: 2.4 mm (4.0)
+    "faceplate": {"margin": 0.0024},
+}
+
+#: Per part, the part's underside above its seat when the jaws open (m): the part is
+#: pressed onto the block by tz > 0 beyond it (tz+).
+RELEASE_HEIGHT = {"motor_cap_1": 0.0035, "motor_frame": 0.0024}
+
+#: Per part, changes to the motor block's lead-ins (``parts.fixtures.BlockSpec`` fields).
+BLOCKS = {
+    # ty: the bore's chamfer 1.2 mm (2.5)
+    "motor_cap_2": {"bore_chamfer": 0.0012},
+}
+
+
+def finger_design(part: str, arm: str) -> dict | None:
+    """The finger design of ``part`` in the cell of ``arm`` (None: the default design)."""
+    return dict(FINGERS[part]) if arm == "ur5" else None
+
+
+def release_height(part: str, arm: str) -> float | None:
+    """The calibrated release height (m) of ``part`` in the cell of ``arm`` (None: the program's default)."""
+    return RELEASE_HEIGHT.get(part) if arm == "ur5" else None
+
+
+def block_design(part: str, arm: str):
+    """The motor block's :class:`~taskpose.parts.fixtures.BlockSpec` of ``part`` in the cell of
+    ``arm`` (None: the default block)."""
+    from ..parts.fixtures import block_spec
+
+    if arm != "ur5" or part not in BLOCKS:
+        return None
+    return replace(block_spec(part), **BLOCKS[part])
