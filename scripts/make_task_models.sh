@@ -7,6 +7,8 @@
 # held-out off-axis points (200 centred points, 10 trials each, resumable).
 # The boundary model is then held against the same off-axis attempts (replayed
 # from their log: no attempt is run twice).
+# The cells are the UR5 cells with the version-2 parts (setup sim-ur5); SETUP=sim gives the
+# slides cells the data shipped before them came from.
 # Usage: scripts/make_task_models.sh [N=3300] [tasks...]   (run from the repository root)
 set -euo pipefail
 N=${1:-3300}
@@ -14,24 +16,25 @@ shift || true
 TASKS=${*:-task1 task2 task3 task4}
 OUT=src/taskpose/data/models
 BIN=${BIN:-.venv/bin}
+SETUP=${SETUP:-sim-ur5}
 # The off-axis points' seed: one that no choice of model form saw (the forms were chosen on
 # cross-validation of the samples alone, scripts/study_models.py).
 OFFAXIS_SEED=${OFFAXIS_SEED:-17}
 mkdir -p "$OUT"
 for task in $TASKS; do
   seed=${task//[!0-9]/}
-  "$BIN/taskpose" sample --task "$task" -n "$N" -o "$OUT/${task}_samples.csv" --seed "$seed" --resume
+  "$BIN/taskpose" sample --task "$task" -n "$N" -o "$OUT/${task}_samples.csv" --seed "$seed" --resume --setup "$SETUP"
   "$BIN/taskpose" fit "$OUT/${task}_samples.csv" --task "$task" -o "$OUT/${task}.npz"
   "$BIN/taskpose" fit "$OUT/${task}_samples.csv" --task "$task" --estimator boundary -o "$OUT/${task}_boundary.npz"
-  "$BIN/taskpose" validate --task "$task" --model "$OUT/${task}.npz" --measures controlled --trials 30 \
+  "$BIN/taskpose" validate --task "$task" --model "$OUT/${task}.npz" --measures controlled --trials 30 --setup "$SETUP" \
     -o "build/validation/$task"
   cp "build/validation/$task/validation.csv" "$OUT/${task}_validation.csv"
   cp "build/validation/$task/validation.png" "$OUT/${task}_validation.png"
-  "$BIN/taskpose" validate --task "$task" --model "$OUT/${task}.npz" --measures offaxis --seed "$OFFAXIS_SEED" \
+  "$BIN/taskpose" validate --task "$task" --model "$OUT/${task}.npz" --measures offaxis --seed "$OFFAXIS_SEED" --setup "$SETUP" \
     -o "build/validation/$task"
   cp "build/validation/$task/offaxis.csv" "$OUT/${task}_offaxis.csv"
   cp "build/validation/$task/offaxis.png" "$OUT/${task}_offaxis.png"
   "$BIN/taskpose" validate --task "$task" --model "$OUT/${task}_boundary.npz" --measures offaxis \
-    --seed "$OFFAXIS_SEED" -o "build/validation/$task"
+    --seed "$OFFAXIS_SEED" --setup "$SETUP" -o "build/validation/$task"
   cp "build/validation/$task/offaxis.png" "$OUT/${task}_boundary_offaxis.png"
 done

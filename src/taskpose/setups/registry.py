@@ -5,7 +5,8 @@ A setup factory is any callable ``factory(task, **options) -> Setup`` (``task`` 
 registry works as the estimators' does (``taskpose.estimators.base``):
 
 - built-in names, imported on first use: ``sim`` (the MuJoCo cells of the four
-  tasks, ``taskpose.sim.make_setup``) and ``scripted`` (``ScriptedSetup``, a cell
+  tasks, ``taskpose.sim.make_setup``), ``sim-ur5`` (those cells on the UR5 with the
+  version-2 parts, ``taskpose.sim.make_ur5_setup``) and ``scripted`` (``ScriptedSetup``, a cell
   without physics);
 - names registered in this process (``register_setup``: tests, notebooks);
 - the entry-point group ``taskpose.setups`` of installed plugins (a real cell's
@@ -31,6 +32,7 @@ ENTRY_POINT_GROUP = "taskpose.setups"
 # The built-in cells, imported on first use (MuJoCo and OpenCV load slowly).
 _BUILTIN = {
     "sim": "taskpose.sim:make_setup",
+    "sim-ur5": "taskpose.sim:make_ur5_setup",
     "scripted": "taskpose.sampling.scripted:ScriptedSetup",
 }
 _REGISTERED: dict[str, Callable] = {}

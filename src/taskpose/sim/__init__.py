@@ -6,9 +6,11 @@ names the cell (:mod:`taskpose.sim.cell`), composed of its physics with named ac
 robot program (:mod:`~taskpose.sim.program`) and the task's logic (:mod:`~taskpose.sim.task_logic`);
 :mod:`taskpose.sim.model` builds the MuJoCo model and holds its physics settings.
 ``make_setup(task, arm="ur5")`` builds the cell on the paper's UR5
-(:mod:`taskpose.sim.ur5`) instead of the default slides and hinges.
+(:mod:`taskpose.sim.ur5`) instead of the default slides and hinges;
+``make_ur5_setup`` (the setup ``sim-ur5``) is that cell with the version-2 parts and the
+geometry calibrated to Table 1 (:mod:`taskpose.sim.calibration`).
 """
-__all__ = ["make_setup"]
+__all__ = ["make_setup", "make_ur5_setup"]
 
 
 def make_setup(task, **options):
@@ -16,3 +18,8 @@ def make_setup(task, **options):
     from .cell import MujocoCell
 
     return MujocoCell(task, **options)
+
+
+def make_ur5_setup(task, **options):
+    """The UR5 cell of ``task`` with the version-2 parts (``options`` go to ``CellOptions``)."""
+    return make_setup(task, **{"arm": "ur5", "parts_version": 2, **options})
