@@ -109,6 +109,25 @@ def test_batched_jacobian_and_wrench_are_the_module_functions():
         np.testing.assert_allclose(F[k], R @ ur5.external_wrench(ur5.jacobian(q[k]), tm[k], te[k])[:3], atol=1e-6)
 
 
+
+def test_batched_steps_are_the_step_by_step_ones():
+    """The controller steps held controls in one MuJoCo call between the CB3's readings; with a
+    joint trace on it steps one at a time: the same states and readings, bit for bit."""
+    runs = []
+    for traced in (False, True):
+        cell = make_setup(load_task("task1"), arm="ur5", render=False)
+        cell.reset(np.random.default_rng(4))
+        if traced:
+            cell.joint_trace = []
+        T = cell.effector_pose()
+        peaks = [cell.controller.hold(0.043), cell.move_to(_trans(0.02) @ T, 0.1, settle=0.021),
+                 cell.controller.step_jaws(np.linspace(-40.0, 300.0, 13)), cell.controller.hold(0.05)]
+        runs.append((peaks, cell.data.qpos.copy(), cell.data.qvel.copy(), cell.controller._last_raw.copy()))
+    (p0, q0, v0, f0), (p1, q1, v1, f1) = runs
+    assert p0 == p1
+    assert np.array_equal(q0, q1) and np.array_equal(v0, v1) and np.array_equal(f0, f1)
+
+
 # --- the program ---------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("name", TASKS)

@@ -434,40 +434,67 @@ class UR5Arm:
         the joint torques every control cycle; return the peak tared ‖F‖ (N) of the estimates."""
         mj, m, d, physics = self._mj, self.model, self.data, self.physics
         n = len(q)
-        ctrl = self.servo_ctrl(q, qd)
+        # every step's controls (jaws, then the servos), set with one assignment per step
+        C = np.empty((n, m.nu))
+        C[:, 0] = jaw
+        C[:, 1] = jaw
+        C[:, 2:8] = self.servo_ctrl(q, qd)
+        C[:, 8:] = d.ctrl[8:]
         every = self.every
-        picks, taus, qs = [], [], []
+        # the steps whose torques the CB3 reads: those ending a control cycle
+        picks = np.flatnonzero((self._tick + 1 + np.arange(n)) % every == 0)
+        taus, qs = [], []
         trace = self.joint_trace is not None
+        per_step = trace or physics.penetration_trace is not None
         if trace:
             qt = np.empty((n, 6))
         sadr, qadr, dadr, kv = self.sadr, self.qadr, self.dadr, self.kv
-        for k in range(n):
-            d.ctrl[2:8] = ctrl[k]
-            d.ctrl[0] = jaw[k]
-            d.ctrl[1] = jaw[k]
-            sample = (self._tick + 1) % every == 0
-            if sample:
-                q0, v0 = d.qpos[qadr], d.qvel[dadr]
-            mj.mj_step(m, d)
-            self._tick += 1
+        ctrl, step = d.ctrl, mj.mj_step
+        k = 0
+        for p in [*picks.tolist(), None]:
+            stop = n if p is None else p
+            # the steps up to the next reading
+            if per_step:
+                for k in range(k, stop):
+                    ctrl[:] = C[k]
+                    step(m, d)
+                    if physics.penetration_trace is not None:
+                        physics.trace_penetration()
+                    if trace:
+                        qt[k] = d.qpos[qadr]
+                k = stop
+            elif stop > k and (C[k:stop] == C[k]).all():  # held controls: MuJoCo steps them in one call
+                ctrl[:] = C[k]
+                step(m, d, stop - k)
+                k = stop
+            else:
+                for k in range(k, stop):
+                    ctrl[:] = C[k]
+                    step(m, d)
+                k = stop
+            if p is None:
+                break
+            # the reading's step
+            ctrl[:] = C[p]
+            q0, v0 = d.qpos[qadr], d.qvel[dadr]
+            step(m, d)
             if physics.penetration_trace is not None:
                 physics.trace_penetration()
-            if sample:
-                # The joint torque the servo transmits over the step. implicitfast integrates the
-                # servo's velocity term implicitly: the step applies kv·Δv less than the sensor's
-                # explicit value (kv·h·q̈: 3 N m at the shoulder at 5 rad/s², 6 N at the flange).
-                picks.append(k)
-                taus.append(d.sensordata[sadr] - kv * (d.qvel[dadr] - v0))
-                qs.append(q0)
             if trace:
-                qt[k] = d.qpos[qadr]
+                qt[p] = d.qpos[qadr]
+            # The joint torque the servo transmits over the step. implicitfast integrates the
+            # servo's velocity term implicitly: the step applies kv·Δv less than the sensor's
+            # explicit value (kv·h·q̈: 3 N m at the shoulder at 5 rad/s², 6 N at the flange).
+            taus.append(d.sensordata[sadr] - kv * (d.qvel[dadr] - v0))
+            qs.append(q0)
+            k = p + 1
+        self._tick += n
         physics.check_state()
         if trace:
             self.joint_trace.append((d.time - (n - 1 - np.arange(n)) * m.opt.timestep, qt))
-        if not picks:
+        if not len(picks):
             self._last_raw = self._last_force[None] + self._tare
             return float(np.linalg.norm(self._last_force))
-        picks = np.array(picks)
         qs, taus = np.array(qs), np.array(taus)
         F = self.estimate_forces(qs, taus, self.expected_torques(q[picks], qd[picks], qdd[picks]))
         if not np.isfinite(F).all():
