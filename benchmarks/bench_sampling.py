@@ -8,7 +8,10 @@ same model for the same number of physics steps, with no contacts worth
 speaking of (the gripper hanging in the air). The ratio says what the
 contacts, the Python program and the camera cost on top of the integrator.
 
-Usage: python benchmarks/bench_sampling.py [--attempts N] [--tasks task1,task2,...]
+The default cell is the slides cell (the shipped data's); ``--arm ur5`` runs the UR5 cell
+(its hand-eye calibrated at construction, outside the timing; ``--parts-version``: its parts).
+
+Usage: python benchmarks/bench_sampling.py [--attempts N] [--tasks task1,task2,...] [--arm ur5] [--parts-version 2]
 The machine is shared: compare the ratios, not the absolute figures.
 """
 import argparse
@@ -41,11 +44,18 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--attempts", type=int, default=20)
     ap.add_argument("--tasks", default="task1,task2,task3,task4")
+    ap.add_argument("--arm", default="slides", choices=("slides", "ur5"))
+    ap.add_argument("--parts-version", type=int, default=None,
+                    help="the UR5 cell's parts (default: the package's; the slides have version 1 only)")
     args = ap.parse_args(argv)
+    options = {"arm": args.arm}
+    if args.arm == "ur5" and args.parts_version is not None:
+        options["parts_version"] = args.parts_version
+    print(f"cell: {args.arm}" + (f", parts version {args.parts_version}" if "parts_version" in options else ""))
     print(f"{'task':6} {'att/s':>7} {'s/att':>7} {'steps/att':>9} {'render+detect s':>15} "
           f"{'bare steps/s':>12} {'ratio':>6} {'success':>8}")
     for name in args.tasks.split(","):
-        cell = make_setup(load_task(name))
+        cell = make_setup(load_task(name), **options)
         T_mg = teach_marker_grasp(cell, np.random.default_rng(0))
         rng = np.random.default_rng(1)
         steps = 0
