@@ -53,7 +53,7 @@ def _grasp(cell, T_mg, theta, seed=5):
 def test_ur5_cell_compiles_with_the_gripper_on_the_flange(name):
     cell = make_setup(load_task(name), arm="ur5", render=False)
     m, d = cell.model, cell.data
-    assert isinstance(cell, Setup) and cell.version == "4-ur5-parts1"
+    assert isinstance(cell, Setup) and cell.version == "5-ur5-parts1"
     # the UR5's joints, no slides; the hand inside the flange body, carried by gravity compensation
     for n in ur5.UR5.joint_names:
         assert m.joint(f"ur5_{n}_joint").type == mujoco.mjtJoint.mjJNT_HINGE
@@ -139,6 +139,33 @@ def test_canonical_grasp_succeeds(name):
         assert 0 <= f <= cell.task.f_max[stage]
     if cell.task.criterion == "install_pose":
         assert a.err_t <= 0.5e-3 and a.err_r <= np.deg2rad(0.5)
+
+
+
+@pytest.mark.parametrize("theta_axis, value, stage", [(2, -1.5e-3, "grasp"), (2, 6.0e-3, "install")])
+def test_protective_stop_keeps_the_outcome_and_saves_the_rest_of_the_stage(theta_axis, value, stage):
+    """Task 1 beyond its limits (tips crash onto the flange; the part, low in the hand, pressed onto its block): the
+    program stopped at the force limit fails for the same reason, the failing stage's force over
+    its limit, the stages before it the same, in less simulated time; a success is bit-identical."""
+    theta = np.zeros(6)
+    theta[theta_axis] = value
+    runs = {}
+    for stop in (False, True):
+        cell, T_mg = _cell("task1", render=False, protective_stop=stop)
+        assert (cell.program.stop_forces is not None) == stop
+        fail = run_attempt(cell, T_mg, theta, np.random.default_rng(3))
+        t_fail = cell.data.time
+        ok = run_attempt(cell, T_mg, np.zeros(6), np.random.default_rng(1))
+        runs[stop] = (fail, t_fail, ok, cell.part_pose())
+    (f0, t0, ok0, T0), (f1, t1, ok1, T1) = runs[False], runs[True]
+    assert (f0.y, f0.reason) == (f1.y, f1.reason) == (0, f"force_over_limit:{stage}")
+    assert f1.forces[stage] > load_task("task1").f_max[stage]
+    if stage == "install":
+        assert f1.forces["grasp"] == f0.forces["grasp"] and f1.forces["carry"] == f0.forces["carry"]
+    assert t1 < t0 - 0.3
+    assert (ok0.y, ok0.forces, ok0.err_t, ok0.err_r) == (ok1.y, ok1.forces, ok1.err_t, ok1.err_r) and ok1.y == 1
+    assert np.array_equal(T0, T1)
+    assert make_setup(load_task("task1"), render=False).program.stop_forces is None  # the slides: off
 
 
 # (task, axis, value in m or deg): far beyond Table 1's limit on one axis

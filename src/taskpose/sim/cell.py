@@ -76,8 +76,9 @@ __all__ = ["MujocoCell", "CellOptions", "UR5Arm", "SlidesArm", "VERSION", "UR5_J
 VERSION = "2"
 #: The UR5 cell's own version: D415 camera and calibrated hand-eye, flange seated on its face,
 #: finger tips in contact for the whole attempt, the UR5's datasheet repeatability; (4) the marker
-#: detected in a window of the D415 image (``model.MARKER_ROI_UR5``).
-UR5_CELL_VERSION = "4"
+#: detected in a window of the D415 image (``model.MARKER_ROI_UR5``); (5) the protective stop
+#: (``CellOptions.protective_stop``: a failing stage's force is its peak up to the stop).
+UR5_CELL_VERSION = "5"
 
 
 def _trans(x=0.0, y=0.0, z=0.0):
@@ -101,6 +102,10 @@ class CellOptions:
         "ur5" (the paper's UR5, module docstring)
     joint_speed, joint_acceleration : rad/s, rad/s², caps of every move of the UR5
     force_noise : the UR5's CB3 wrench bias and noise (module docstring)
+    protective_stop : whether the program stops a stage once its force passed the task's limit
+        (``program.RobotProgram.stop_forces``: the attempt's outcome and reason are the same, the
+        failing stage reports its peak up to the stop); None: the arm's default, on for the UR5,
+        off for the slides (whose logged forces are the shipped data's)
     hand_eye : UR5: "calibrated" (the chain uses the transform the cell's chessboard calibration
         finds, ``MujocoCell.calibrate_hand_eye``; a cell without rendering has no camera to
         calibrate and uses the true one) or "nominal" (the simulator's true transform)
@@ -113,8 +118,8 @@ class CellOptions:
                  frames=1, pixel_noise=2.0, open_force=40.0, render=True, variation=True,
                  pad_friction_spread=0.15, metal_friction_spread=0.20, grip_spread=0.10, repeatability=None,
                  arm="slides", joint_speed=UR5_JOINT_SPEED, joint_acceleration=UR5_JOINT_ACCELERATION,
-                 force_noise=True, hand_eye="calibrated", calibration_views=15, calibration_seed=0,
-                 parts_version=DEFAULT_PART_VERSION):
+                 protective_stop=None, force_noise=True, hand_eye="calibrated", calibration_views=15,
+                 calibration_seed=0, parts_version=DEFAULT_PART_VERSION):
         self.release_height = release_height  # None: the part's own (RELEASE_HEIGHT)
         self.drop_height = drop_height
         self.start_jitter = np.asarray(start_jitter, dtype=np.float64)
@@ -140,6 +145,7 @@ class CellOptions:
             raise ValueError(f"joint_speed and joint_acceleration must be > 0, got {joint_speed!r}, "
                              f"{joint_acceleration!r}")
         self.force_noise = bool(force_noise)
+        self.protective_stop = (arm == "ur5") if protective_stop is None else bool(protective_stop)
         if hand_eye not in ("calibrated", "nominal"):
             raise ValueError(f"hand_eye must be 'calibrated' or 'nominal', got {hand_eye!r}")
         self.hand_eye = hand_eye
@@ -189,6 +195,8 @@ class MujocoCell:
         self.arm = self.controller if o.arm == "ur5" else None
         self.T_model_marker = _trans(z=self.spec.top + 0.0002)
         self.program = RobotProgram(self.physics, self.controller, o, self.T_model_marker)
+        if o.protective_stop:
+            self.program.stop_forces = dict(task.f_max)
         self.T_effector_tcp = self.program.T_effector_tcp
         self.T_world_target = self.program.T_world_target
         self.install_goal = self.program.install_goal

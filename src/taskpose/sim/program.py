@@ -92,6 +92,11 @@ class RobotProgram:
     hand_eye : (4, 4) float, ``T_effector_sensor`` the program plans the camera's views with (the
         cell's calibrated one once it has it)
     grip_scale : float, this attempt's grip force factor (the supply pressure's)
+    stop_forces : None, or dict stage -> N: the program's protective stop. A stage ends after the
+        motion in which its peak tared ‖F‖ passed the stage's limit (a UR stops on its force limit
+        too); the attempt has failed by that force whatever the rest of the stage would do, so
+        only the rest's simulation is saved: the stage reports the peak up to the stop, and an
+        install stage after a carry over its limit or a drop is not run (0 N)
     """
 
     def __init__(self, physics, controller, options, T_model_marker):
@@ -107,6 +112,11 @@ class RobotProgram:
         self.T_model_marker = T_model_marker
         self.hand_eye = physics.hand_eye_true
         self.grip_scale = 1.0
+        self.stop_forces = None
+
+    def _stop(self, stage, peak) -> bool:
+        """Whether the protective stop ends ``stage`` at ``peak`` N (``stop_forces``)."""
+        return self.stop_forces is not None and peak > self.stop_forces[stage]
 
     # ------------------------------------------------------------------ waypoints
     def start_pose(self, jitter=(0.0, 0.0, 0.0)) -> np.ndarray:
@@ -173,9 +183,11 @@ class RobotProgram:
         T_e = T_cmd @ se3.invert(self.T_effector_tcp)
         pre = _trans(z=0.04) @ T_e
         peak = 0.0
-        peak = max(peak, move(pre, 0.35))
-        peak = max(peak, move(T_e, 0.20))
-        peak = max(peak, self.grip(close=True, duration=0.05, hold=0.28))
+        for step in (lambda: move(pre, 0.35), lambda: move(T_e, 0.20),
+                     lambda: self.grip(close=True, duration=0.05, hold=0.28)):
+            peak = max(peak, step())
+            if self._stop("grasp", peak):
+                return peak, self.holding()
         if not self.physics.tip_contacts_after_grasp:  # the pads hold the part (physics docstring)
             self.physics.set_tip_contacts(False)
         lift = _trans(z=0.05) @ T_e
@@ -196,21 +208,27 @@ class RobotProgram:
         above = _trans(z=0.05) @ T_release
         carry = move(above, 0.50)
         dropped = not self.holding()
+        if self.stop_forces is not None and (dropped or self._stop("carry", carry)):
+            return carry, 0.0, dropped  # failed by the carry: the install stage is not run
         slow = FINAL_APPROACH.get(self.part)
         if slow is None:
-            install = move(T_release, 0.30)
+            steps = [lambda: move(T_release, 0.30)]
         else:  # the last millimetres slowly, so the lead-ins have time to steer the part
-            install = move(_trans(z=slow[0]) @ T_release, 0.30)
-            install = max(install, move(T_release, slow[1]))
-        install = max(install, self.grip(close=False, duration=0.05, hold=0.15))
-        install = max(install, move(above, 0.20))
+            steps = [lambda: move(_trans(z=slow[0]) @ T_release, 0.30), lambda: move(T_release, slow[1])]
+        steps += [lambda: self.grip(close=False, duration=0.05, hold=0.15), lambda: move(above, 0.20)]
         if self.flanged:  # to the waypoint where the camera sees the installed marker
             target_nominal = self.T_world_target @ self.install_goal
-            install = max(install, move(self.observation_pose(target_nominal), 0.35, settle=0.05))
+            steps.append(lambda: move(self.observation_pose(target_nominal), 0.35, settle=0.05))
         else:  # the plate settles in the container; the camera looks from above the walls
-            install = max(install, move(_trans(z=0.08) @ above, 0.25, settle=0.10))
             rest = self.T_world_target @ _trans(z=-self.spec.bottom)
-            install = max(install, move(self.observation_pose(rest, OBSERVE_CONTAINER), 0.25, settle=0.10))
+            steps += [lambda: move(_trans(z=0.08) @ above, 0.25, settle=0.10),
+                      lambda: move(self.observation_pose(rest, OBSERVE_CONTAINER), 0.25, settle=0.10)]
+        install = None
+        for step in steps:
+            peak = step()
+            install = peak if install is None else max(install, peak)
+            if self._stop("install", install):
+                break
         return carry, install, dropped
 
     # ------------------------------------------------------------------ hand-eye calibration
