@@ -382,6 +382,45 @@ def test_joint_trajectory_is_smooth_and_within_limits():
     np.testing.assert_allclose(np.abs(traj.qd).max(axis=0), traj.peak_velocity, rtol=1e-5)
 
 
+
+@pytest.mark.parametrize("D, case", [(3.0, "cruise"), (0.13, "acceleration"), (0.001, "jerk")])
+def test_double_s_duration_and_peaks_are_the_analytic_ones(D, case):
+    """The jerk-limited trapezoid against its closed forms: with a cruise T = D/v + v/a + a/j; with
+    the acceleration cap reached but no cruise T = a/j + sqrt((a/j)² + 4D/a); for a short move
+    (jerk phases only) T = 4 (D / 2j)^(1/3). Peaks at the caps, derivatives those of q."""
+    v, a, j = math.pi, 5.0, 150.0
+    dq = np.array([D, -0.5 * D, 0.25 * D, 0.0, 0.1 * D, 0.0])
+    T = ur5.double_s_duration(HOME, HOME + dq, speed=v, acceleration=a, jerk=j)
+    expected = {"cruise": D / v + v / a + a / j, "acceleration": a / j + math.sqrt((a / j) ** 2 + 4 * D / a),
+                "jerk": 4 * (D / (2 * j)) ** (1 / 3)}[case]
+    assert T == pytest.approx(expected, rel=1e-12)
+    assert T >= max(D / v, 2 * math.sqrt(D / a))  # never faster than the bang-bang bound
+    dt = 1e-4
+    traj = ur5.double_s_trajectory(HOME, HOME + dq, dt, speed=v, acceleration=a, jerk=j)
+    assert traj.t[-1] == pytest.approx(T, abs=1e-15 + dt)
+    np.testing.assert_allclose(traj.q[[0, -1]], [HOME, HOME + dq], atol=1e-13)
+    np.testing.assert_allclose(traj.qd[[0, -1]], 0, atol=1e-9)
+    peak_a = {"cruise": a, "acceleration": a, "jerk": j * (D / (2 * j)) ** (1 / 3)}[case]
+    assert np.abs(traj.qdd[:, 0]).max() == pytest.approx(peak_a, abs=j * dt)  # sampled
+    assert traj.peak_acceleration[0] == pytest.approx(peak_a, rel=1e-9)
+    assert np.abs(traj.qd[:, 0]).max() <= v * (1 + 1e-12)
+    if case == "cruise":
+        assert np.abs(traj.qd[:, 0]).max() == pytest.approx(v, rel=1e-12)
+    # the other joints on the same profile, scaled by their share of the move
+    np.testing.assert_allclose(traj.qdd[:, 1], -0.5 * traj.qdd[:, 0], atol=1e-12)
+    # the derivatives are those of q; the jerk stays within its cap
+    np.testing.assert_allclose(np.gradient(traj.q[:, 0], traj.t)[2:-2], traj.qd[2:-2, 0], atol=1e-6 * max(1.0, v))
+    np.testing.assert_allclose(np.gradient(traj.qd[:, 0], traj.t)[2:-2], traj.qdd[2:-2, 0], atol=j * dt * 1.01)
+    assert np.abs(np.diff(traj.qdd[:, 0])).max() <= j * dt * (1 + 1e-9)
+    # stretched to twice the duration: speeds halve, accelerations quarter
+    slow = ur5.double_s_trajectory(HOME, HOME + dq, dt, speed=v, acceleration=a, jerk=j, duration=2 * T)
+    assert np.abs(slow.qdd[:, 0]).max() == pytest.approx(peak_a / 4, abs=j * dt / 8)
+    with pytest.raises(InputError, match="duration"):
+        ur5.double_s_trajectory(HOME, HOME + dq, dt, speed=v, acceleration=a, jerk=j, duration=0.9 * T)
+    with pytest.raises(InputError, match="jerk"):
+        ur5.double_s_trajectory(HOME, HOME + dq, dt, speed=v, acceleration=a, jerk=0.0)
+
+
 def test_joint_trajectory_refuses_too_fast():
     q0, q1 = HOME, HOME + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 2.0])
     T = ur5.minimum_duration(q0, q1)

@@ -64,7 +64,8 @@ from ..parts.catalog import DEFAULT_PART_VERSION, _check_version
 from ..parts.gripper import finger_spec
 from ..setups.protocol import Check, StageOutcome
 from ..tasks import Task
-from .controllers import CB3_CONTROL_RATE, UR5_JOINT_ACCELERATION, UR5_JOINT_SPEED, SlidesArm, UR5Arm
+from .controllers import (CB3_CONTROL_RATE, JOINT_PROFILES, UR5_JOINT_ACCELERATION, UR5_JOINT_JERK,
+                          UR5_JOINT_SPEED, SlidesArm, UR5Arm)
 from .model import ARMS, MARKER_ROI_UR5
 from .physics import CellPhysics
 from .program import RobotProgram
@@ -101,6 +102,9 @@ class CellOptions:
     arm : "slides" (the default: six slides and hinges, the cell the shipped data come from) or
         "ur5" (the paper's UR5, module docstring)
     joint_speed, joint_acceleration : rad/s, rad/s², caps of every move of the UR5
+    joint_profile : the UR5's moves: "quintic" (the default) or "double_s", the jerk-limited
+        trapezoid within ``joint_speed``, ``joint_acceleration`` and ``joint_jerk`` (rad/s³)
+        (``controllers.UR5Arm.trajectory``: why it is not the default)
     force_noise : the UR5's CB3 wrench bias and noise (module docstring)
     protective_stop : whether the program stops a stage once its force passed the task's limit
         (``program.RobotProgram.stop_forces``: the attempt's outcome and reason are the same, the
@@ -118,8 +122,8 @@ class CellOptions:
                  frames=1, pixel_noise=2.0, open_force=40.0, render=True, variation=True,
                  pad_friction_spread=0.15, metal_friction_spread=0.20, grip_spread=0.10, repeatability=None,
                  arm="slides", joint_speed=UR5_JOINT_SPEED, joint_acceleration=UR5_JOINT_ACCELERATION,
-                 protective_stop=None, force_noise=True, hand_eye="calibrated", calibration_views=15,
-                 calibration_seed=0, parts_version=DEFAULT_PART_VERSION):
+                 joint_profile="quintic", joint_jerk=UR5_JOINT_JERK, protective_stop=None, force_noise=True,
+                 hand_eye="calibrated", calibration_views=15, calibration_seed=0, parts_version=DEFAULT_PART_VERSION):
         self.release_height = release_height  # None: the part's own (RELEASE_HEIGHT)
         self.drop_height = drop_height
         self.start_jitter = np.asarray(start_jitter, dtype=np.float64)
@@ -144,6 +148,12 @@ class CellOptions:
         if not (self.joint_speed > 0 and self.joint_acceleration > 0):
             raise ValueError(f"joint_speed and joint_acceleration must be > 0, got {joint_speed!r}, "
                              f"{joint_acceleration!r}")
+        if joint_profile not in JOINT_PROFILES:
+            raise ValueError(f"joint_profile must be one of {JOINT_PROFILES}, got {joint_profile!r}")
+        self.joint_profile = joint_profile
+        self.joint_jerk = float(joint_jerk)
+        if not self.joint_jerk > 0:
+            raise ValueError(f"joint_jerk must be > 0, got {joint_jerk!r}")
         self.force_noise = bool(force_noise)
         self.protective_stop = (arm == "ur5") if protective_stop is None else bool(protective_stop)
         if hand_eye not in ("calibrated", "nominal"):
@@ -188,6 +198,8 @@ class MujocoCell:
         self.physics = CellPhysics(self.part, arm=o.arm, parts_version=o.parts_version, pixel_noise=o.pixel_noise)
         if o.arm != "slides":
             self.version = f"{UR5_CELL_VERSION}-{o.arm}-parts{o.parts_version}"
+            if o.joint_profile != "quintic":  # other moves, other outcomes
+                self.version += f"-{o.joint_profile}"
         self.model, self.data = self.physics.model, self.physics.data
         self.layout, self.spec = self.physics.layout, self.physics.spec
         self.finger = finger_spec(self.part)

@@ -51,6 +51,11 @@ UR5_JOINT_SPEED = math.pi
 #: 5 rad/s² per joint, "chosen conservatively" (their joint_limits.yaml); URScript's movej default
 #: is 1.4 rad/s² (ur5.UR_MOVEJ_DEFAULT_ACCELERATION), a slower program than the one here.
 UR5_JOINT_ACCELERATION = 5.0
+#: ``arm="ur5"``, ``joint_profile="double_s"``: the jerk cap of every move (rad/s³): the
+#: acceleration ramps over a/j = 33 ms at 5 rad/s², two periods of the 10 Hz servos.
+UR5_JOINT_JERK = 150.0
+#: The UR5's joint move profiles: the quintic (minimum-jerk shape) or the double-S.
+JOINT_PROFILES = ("quintic", "double_s")
 #: The CB3 controller's cycle (Hz): its joint torques and the wrench are read at this rate.
 CB3_CONTROL_RATE = 125.0
 
@@ -323,9 +328,26 @@ class UR5Arm:
             raise SetupFault("unreachable") from None
 
     def trajectory(self, q0, q1, duration, dt):
-        """The quintic joint move q0 -> q1, no shorter than ``duration`` and within the caps; its
-        duration a whole number of steps."""
+        """The joint move q0 -> q1 (``options.joint_profile``: the double-S within the speed,
+        acceleration and jerk caps, or the quintic), no shorter than ``duration``; its duration a
+        whole number of steps.
+
+        Why the quintic stays the default: the servos (PD with velocity feed-forward, no
+        acceleration feed-forward) pass a commanded acceleration through (2ζωs + ω²)/(s + ω)², which
+        overshoots a step by 13.5 % and a ramp over a/j = 33 ms by about 12 % at 10 Hz; the quintic's
+        smooth acceleration is tracked within 0.2 %. Measured on the simulated joints (CB3 cycle),
+        the double-S at 5 rad/s² and 150 rad/s³ peaks at 5.4-5.6 rad/s², and planned at 4.7 rad/s²
+        so that it stays near the cap it is only 6-7 % shorter per attempt than the quintic. And the
+        CB3 estimate, which expects the commanded acceleration, reads the tracking error as force:
+        at 4.7 rad/s² and 150 rad/s³ the canonical grasp of task 1 failed 7 of 30 times by the
+        grasp force limit (30 of 30 with the quintic), and task 1's single-axis successes moved
+        from 47 to 41 of 72."""
         o = self.options
+        if o.joint_profile == "double_s":
+            caps = dict(speed=o.joint_speed, acceleration=o.joint_acceleration, jerk=o.joint_jerk)
+            T = max(float(duration), self._ur5.double_s_duration(q0, q1, **caps), dt)
+            T = math.ceil(T / dt - 1e-9) * dt
+            return self._ur5.double_s_trajectory(q0, q1, dt, duration=T, **caps)
         dq = np.abs(np.asarray(q1) - np.asarray(q0))
         T = max(float(duration), float(np.max(15.0 / 8.0 * dq / o.joint_speed)),
                 float(np.max(np.sqrt(10.0 / math.sqrt(3.0) * dq / o.joint_acceleration))), dt)

@@ -54,7 +54,7 @@ __all__ = [
     "UR5_PARAMETERS", "ArmDescription", "UR5", "ArmMjcf", "JointTrajectory", "UnreachablePoseError",
     "link_transforms", "forward_kinematics", "jacobian", "inverse_kinematics", "servo_gains", "servo_target",
     "arm_mjcf", "external_wrench", "minimum_duration", "joint_trajectory",
-    "UR_MOVEJ_DEFAULT_SPEED", "UR_MOVEJ_DEFAULT_ACCELERATION",
+    "UR_MOVEJ_DEFAULT_SPEED", "UR_MOVEJ_DEFAULT_ACCELERATION", "double_s_duration", "double_s_trajectory",
 ]
 
 _N = 6
@@ -891,3 +891,119 @@ def joint_trajectory(q0, q1, duration, dt, arm: ArmDescription = UR5, *, max_acc
     dds = 60 * u * (1 - u) * (1 - 2 * u) / duration ** 2
     return JointTrajectory(t=t, q=q0 + s[:, None] * dq, qd=ds[:, None] * dq, qdd=dds[:, None] * dq,
                            peak_velocity=vpeak, peak_acceleration=apeak)
+
+
+# Double-S (jerk-limited trapezoid) profile: jerk ±j while the acceleration ramps, ±a held, a
+# cruise at v when the move is long enough (L. Biagiotti, C. Melchiorri, "Trajectory Planning for
+# Automatic Machines and Robots", Springer 2008, Sec. 3.4, the case of zero end speeds and
+# accelerations). The ramps keep the servo's tracking within the acceleration cap; the fastest
+# smooth profile within (v, a, j).
+
+def _double_s_times(D, v, a, j):
+    """(Tj, Ta, Tv, peak acceleration): jerk phase, acceleration phase (= deceleration phase) and
+    cruise durations (s) of the double-S move over ``D`` > 0 within ``v``, ``a``, ``j``."""
+    Tj = a / j
+    if v * j < a * a:  # the speed cap is met before the acceleration cap
+        Tj = math.sqrt(v / j)
+        Ta = 2.0 * Tj
+    else:
+        Ta = Tj + v / a
+    Tv = D / v - Ta
+    if Tv >= 0.0:
+        return Tj, Ta, Tv, j * Tj
+    if D >= 2.0 * a ** 3 / j ** 2:  # no cruise, the acceleration cap reached
+        Tj = a / j
+        return Tj, 0.5 * Tj + math.sqrt(0.25 * Tj * Tj + D / a), 0.0, a
+    Tj = (0.5 * D / j) ** (1.0 / 3.0)  # neither cap reached: jerk phases only
+    return Tj, 2.0 * Tj, 0.0, j * Tj
+
+
+def _double_s_sample(t, Tj, Ta, Tv, A, j):
+    """Position, speed, acceleration of the unit-jerk-scaled double-S at times ``t`` (n,)."""
+    T = 2.0 * Ta + Tv
+    vp = A * (Ta - Tj)
+
+    def start(u):  # the first half of the acceleration phase, u in [0, Ta / 2]
+        u = np.asarray(u, dtype=np.float64)
+        ramp = u < Tj
+        w = np.where(ramp, 0.0, u - Tj)
+        s = np.where(ramp, j * u ** 3 / 6.0, j * Tj ** 3 / 6.0 + 0.5 * j * Tj ** 2 * w + 0.5 * A * w * w)
+        sd = np.where(ramp, 0.5 * j * u * u, 0.5 * j * Tj ** 2 + A * w)
+        sdd = np.where(ramp, j * u, A)
+        return s, sd, sdd
+
+    def accel(t):  # the acceleration phase, t in [0, Ta]: point-symmetric about Ta / 2
+        first = t <= 0.5 * Ta
+        u = np.where(first, t, Ta - t)
+        s1, v1, a1 = start(u)
+        s = np.where(first, s1, 0.5 * vp * Ta - vp * u + s1)
+        return s, np.where(first, v1, vp - v1), a1
+
+    t = np.asarray(t, dtype=np.float64)
+    s, sd, sdd = np.empty_like(t), np.empty_like(t), np.empty_like(t)
+    a_ph, cruise, d_ph = t <= Ta, (t > Ta) & (t < Ta + Tv), t >= Ta + Tv
+    s[a_ph], sd[a_ph], sdd[a_ph] = accel(t[a_ph])
+    s[cruise], sd[cruise], sdd[cruise] = 0.5 * vp * Ta + vp * (t[cruise] - Ta), vp, 0.0
+    sm, vm, am = accel(T - t[d_ph])
+    s_end = vp * Ta + vp * Tv
+    s[d_ph], sd[d_ph], sdd[d_ph] = s_end - sm, vm, -am
+    return s, sd, sdd
+
+
+def double_s_duration(q0, q1, *, speed, acceleration, jerk):
+    """Duration (s) of the double-S joint move q0 → q1 whose leading joint (the largest |Δq|) meets
+    the caps ``speed`` rad/s, ``acceleration`` rad/s², ``jerk`` rad/s³ (scalars, > 0); 0 for no move."""
+    D = float(np.max(np.abs(_q(q1, name="q1") - _q(q0, name="q0"))))
+    if D == 0.0:
+        return 0.0
+    Tj, Ta, Tv, _ = _double_s_times(D, float(speed), float(acceleration), float(jerk))
+    return 2.0 * Ta + Tv
+
+
+def double_s_trajectory(q0, q1, dt, *, speed, acceleration, jerk, duration=None):
+    """A jerk-limited trapezoidal (double-S) joint move from ``q0`` to ``q1``, at rest at both ends.
+
+    All joints move on one profile scaled by their Δq (a straight line in joint space, as ``movej``),
+    so the leading joint meets the caps; a ``duration`` longer than the shortest stretches the
+    profile in time (speeds scale by T0/T, accelerations by (T0/T)², jerks by (T0/T)³).
+
+    Parameters
+    ----------
+    q0, q1 : (6,) rad
+    dt : s, sample step (> 0); the last sample is at the duration exactly
+    speed, acceleration, jerk : rad/s, rad/s², rad/s³, the caps (scalars, > 0)
+    duration : None (the shortest) or s, at least the shortest (refused otherwise: InputError)
+
+    Returns
+    -------
+    JointTrajectory (peak_velocity, peak_acceleration: (6,) analytic peaks per joint)
+    """
+    q0, q1 = _q(q0, name="q0"), _q(q1, name="q1")
+    for name, x in (("dt", dt), ("speed", speed), ("acceleration", acceleration), ("jerk", jerk)):
+        if isinstance(x, bool) or not isinstance(x, (int, float, np.floating, np.integer)) \
+                or not math.isfinite(x) or x <= 0:
+            raise InputError(f"expected a positive number, got {x!r}", field=name)
+    dq = q1 - q0
+    D = float(np.max(np.abs(dq)))
+    T0 = double_s_duration(q0, q1, speed=speed, acceleration=acceleration, jerk=jerk)
+    T = T0 if duration is None else float(duration)
+    if not math.isfinite(T) or T < T0 * (1 - 1e-9) or T <= 0:
+        if D == 0.0 and duration is None:
+            T = float(dt)
+        else:
+            raise InputError(f"{duration!r} s is shorter than the shortest double-S move, {T0:.6g} s",
+                             field="duration")
+    n = max(1, int(math.ceil(T / dt - 1e-9)))
+    t = np.minimum(np.arange(n + 1) * float(dt), T)
+    if D == 0.0:
+        z = np.zeros((n + 1, 6))
+        return JointTrajectory(t=t, q=np.repeat(q0[None], n + 1, 0), qd=z, qdd=z.copy(),
+                               peak_velocity=np.zeros(6), peak_acceleration=np.zeros(6))
+    Tj, Ta, Tv, A = _double_s_times(1.0, speed / D, acceleration / D, jerk / D)  # unit distance
+    k = T0 / T  # time stretch
+    s, sd, sdd = _double_s_sample(t * k, Tj, Ta, Tv, A, jerk / D)
+    s[-1] = 1.0  # exactly at q1
+    sd, sdd = sd * k, sdd * k * k
+    vp, ap = A * (Ta - Tj) * k, A * k * k
+    return JointTrajectory(t=t, q=q0 + s[:, None] * dq, qd=sd[:, None] * dq, qdd=sdd[:, None] * dq,
+                           peak_velocity=vp * np.abs(dq), peak_acceleration=ap * np.abs(dq))
