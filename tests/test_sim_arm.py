@@ -143,15 +143,16 @@ def test_canonical_grasp_succeeds(name):
 
 
 @pytest.mark.parametrize("theta_axis, value, stage", [(2, -1.5e-3, "grasp"), (2, 6.0e-3, "install")])
-def test_protective_stop_keeps_the_outcome_and_saves_the_rest_of_the_stage(theta_axis, value, stage):
-    """Task 1 beyond its limits (tips crash onto the flange; the part, low in the hand, pressed onto its block): the
-    program stopped at the force limit fails for the same reason, the failing stage's force over
-    its limit, the stages before it the same, in less simulated time; a success is bit-identical."""
+def test_stop_at_force_limit_keeps_the_outcome_and_saves_the_rest_of_the_stage(theta_axis, value, stage):
+    """Task 1 beyond its limits (tips crash onto the flange; the part, low in the hand, pressed
+    onto its block): the program stopped at the force limit fails for the same reason, the failing
+    stage's force over its limit, the stages before it the same, in less simulated time; a success
+    is bit-identical."""
     theta = np.zeros(6)
     theta[theta_axis] = value
     runs = {}
     for stop in (False, True):
-        cell, T_mg = _cell("task1", render=False, protective_stop=stop)
+        cell, T_mg = _cell("task1", render=False, stop_at_force_limit=stop)
         assert (cell.program.stop_forces is not None) == stop
         fail = run_attempt(cell, T_mg, theta, np.random.default_rng(3))
         t_fail = cell.data.time

@@ -77,8 +77,8 @@ __all__ = ["MujocoCell", "CellOptions", "UR5Arm", "SlidesArm", "VERSION", "UR5_J
 VERSION = "2"
 #: The UR5 cell's own version: D415 camera and calibrated hand-eye, flange seated on its face,
 #: finger tips in contact for the whole attempt, the UR5's datasheet repeatability; (4) the marker
-#: detected in a window of the D415 image (``model.MARKER_ROI_UR5``); (5) the protective stop
-#: (``CellOptions.protective_stop``: a failing stage's force is its peak up to the stop).
+#: detected in a window of the D415 image (``model.MARKER_ROI_UR5``); (5) the stop at the force
+#: limit (``CellOptions.stop_at_force_limit``: a failing stage's force is its peak up to the stop).
 UR5_CELL_VERSION = "5"
 
 
@@ -106,7 +106,7 @@ class CellOptions:
         trapezoid within ``joint_speed``, ``joint_acceleration`` and ``joint_jerk`` (rad/s³)
         (``controllers.UR5Arm.trajectory``: why it is not the default)
     force_noise : the UR5's CB3 wrench bias and noise (module docstring)
-    protective_stop : whether the program stops a stage once its force passed the task's limit
+    stop_at_force_limit : whether the program stops a stage once its force passed the task's limit
         (``program.RobotProgram.stop_forces``: the attempt's outcome and reason are the same, the
         failing stage reports its peak up to the stop); None: the arm's default, on for the UR5,
         off for the slides (whose logged forces are the shipped data's)
@@ -122,8 +122,9 @@ class CellOptions:
                  frames=1, pixel_noise=2.0, open_force=40.0, render=True, variation=True,
                  pad_friction_spread=0.15, metal_friction_spread=0.20, grip_spread=0.10, repeatability=None,
                  arm="slides", joint_speed=UR5_JOINT_SPEED, joint_acceleration=UR5_JOINT_ACCELERATION,
-                 joint_profile="quintic", joint_jerk=UR5_JOINT_JERK, protective_stop=None, force_noise=True,
-                 hand_eye="calibrated", calibration_views=15, calibration_seed=0, parts_version=DEFAULT_PART_VERSION):
+                 joint_profile="quintic", joint_jerk=UR5_JOINT_JERK, stop_at_force_limit=None,
+                 force_noise=True, hand_eye="calibrated", calibration_views=15, calibration_seed=0,
+                 parts_version=DEFAULT_PART_VERSION):
         self.release_height = release_height  # None: the part's own (RELEASE_HEIGHT)
         self.drop_height = drop_height
         self.start_jitter = np.asarray(start_jitter, dtype=np.float64)
@@ -155,7 +156,8 @@ class CellOptions:
         if not self.joint_jerk > 0:
             raise ValueError(f"joint_jerk must be > 0, got {joint_jerk!r}")
         self.force_noise = bool(force_noise)
-        self.protective_stop = (arm == "ur5") if protective_stop is None else bool(protective_stop)
+        stop = stop_at_force_limit
+        self.stop_at_force_limit = (arm == "ur5") if stop is None else bool(stop)
         if hand_eye not in ("calibrated", "nominal"):
             raise ValueError(f"hand_eye must be 'calibrated' or 'nominal', got {hand_eye!r}")
         self.hand_eye = hand_eye
@@ -207,7 +209,7 @@ class MujocoCell:
         self.arm = self.controller if o.arm == "ur5" else None
         self.T_model_marker = _trans(z=self.spec.top + 0.0002)
         self.program = RobotProgram(self.physics, self.controller, o, self.T_model_marker)
-        if o.protective_stop:
+        if o.stop_at_force_limit:
             self.program.stop_forces = dict(task.f_max)
         self.T_effector_tcp = self.program.T_effector_tcp
         self.T_world_target = self.program.T_world_target

@@ -92,11 +92,12 @@ class RobotProgram:
     hand_eye : (4, 4) float, ``T_effector_sensor`` the program plans the camera's views with (the
         cell's calibrated one once it has it)
     grip_scale : float, this attempt's grip force factor (the supply pressure's)
-    stop_forces : None, or dict stage -> N: the program's protective stop. A stage ends after the
-        motion in which its peak tared ‖F‖ passed the stage's limit (a UR stops on its force limit
-        too); the attempt has failed by that force whatever the rest of the stage would do, so
-        only the rest's simulation is saved: the stage reports the peak up to the stop, and an
-        install stage after a carry over its limit or a drop is not run (0 N)
+    stop_forces : None, or dict stage -> N: the stop at the force limit. A stage ends after the
+        motion in which its peak tared ‖F‖ passed the stage's limit (Algorithm 1 judges the
+        attempt failed by that force whatever the rest of the stage does; not a fault, unlike a
+        robot's protective stop in ``setups.protocol``), so only the rest's simulation is saved:
+        the stage reports its peak up to the stop, and an install stage after a carry over its
+        limit or a drop is not run (0 N)
     """
 
     def __init__(self, physics, controller, options, T_model_marker):
@@ -115,7 +116,7 @@ class RobotProgram:
         self.stop_forces = None
 
     def _stop(self, stage, peak) -> bool:
-        """Whether the protective stop ends ``stage`` at ``peak`` N (``stop_forces``)."""
+        """Whether the stop at the force limit ends ``stage`` at ``peak`` N (``stop_forces``)."""
         return self.stop_forces is not None and peak > self.stop_forces[stage]
 
     # ------------------------------------------------------------------ waypoints
