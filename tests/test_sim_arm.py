@@ -109,6 +109,25 @@ def test_batched_jacobian_and_wrench_are_the_module_functions():
         np.testing.assert_allclose(F[k], R @ ur5.external_wrench(ur5.jacobian(q[k]), tm[k], te[k])[:3], atol=1e-6)
 
 
+
+def test_batched_steps_are_the_step_by_step_ones():
+    """The controller steps held controls in one MuJoCo call between the CB3's readings; with a
+    joint trace on it steps one at a time: the same states and readings, bit for bit."""
+    runs = []
+    for traced in (False, True):
+        cell = make_setup(load_task("task1"), arm="ur5", render=False)
+        cell.reset(np.random.default_rng(4))
+        if traced:
+            cell.joint_trace = []
+        T = cell.effector_pose()
+        peaks = [cell.controller.hold(0.043), cell.move_to(_trans(0.02) @ T, 0.1, settle=0.021),
+                 cell.controller.step_jaws(np.linspace(-40.0, 300.0, 13)), cell.controller.hold(0.05)]
+        runs.append((peaks, cell.data.qpos.copy(), cell.data.qvel.copy(), cell.controller._last_raw.copy()))
+    (p0, q0, v0, f0), (p1, q1, v1, f1) = runs
+    assert p0 == p1
+    assert np.array_equal(q0, q1) and np.array_equal(v0, v1) and np.array_equal(f0, f1)
+
+
 # --- the program ---------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("name", TASKS)
@@ -120,6 +139,34 @@ def test_canonical_grasp_succeeds(name):
         assert 0 <= f <= cell.task.f_max[stage]
     if cell.task.criterion == "install_pose":
         assert a.err_t <= 0.5e-3 and a.err_r <= np.deg2rad(0.5)
+
+
+
+@pytest.mark.parametrize("theta_axis, value, stage", [(2, -1.5e-3, "grasp"), (2, 6.0e-3, "install")])
+def test_stop_at_force_limit_keeps_the_outcome_and_saves_the_rest_of_the_stage(theta_axis, value, stage):
+    """Task 1 beyond its limits (tips crash onto the flange; the part, low in the hand, pressed
+    onto its block): the program stopped at the force limit fails for the same reason, the failing
+    stage's force over its limit, the stages before it the same, in less simulated time; a success
+    is bit-identical."""
+    theta = np.zeros(6)
+    theta[theta_axis] = value
+    runs = {}
+    for stop in (False, True):
+        cell, T_mg = _cell("task1", render=False, stop_at_force_limit=stop)
+        assert (cell.program.stop_forces is not None) == stop
+        fail = run_attempt(cell, T_mg, theta, np.random.default_rng(3))
+        t_fail = cell.data.time
+        ok = run_attempt(cell, T_mg, np.zeros(6), np.random.default_rng(1))
+        runs[stop] = (fail, t_fail, ok, cell.part_pose())
+    (f0, t0, ok0, T0), (f1, t1, ok1, T1) = runs[False], runs[True]
+    assert (f0.y, f0.reason) == (f1.y, f1.reason) == (0, f"force_over_limit:{stage}")
+    assert f1.forces[stage] > load_task("task1").f_max[stage]
+    if stage == "install":
+        assert f1.forces["grasp"] == f0.forces["grasp"] and f1.forces["carry"] == f0.forces["carry"]
+    assert t1 < t0 - 0.3
+    assert (ok0.y, ok0.forces, ok0.err_t, ok0.err_r) == (ok1.y, ok1.forces, ok1.err_t, ok1.err_r) and ok1.y == 1
+    assert np.array_equal(T0, T1)
+    assert make_setup(load_task("task1"), render=False).program.stop_forces is None  # the slides: off
 
 
 # (task, axis, value in m or deg): far beyond Table 1's limit on one axis

@@ -63,7 +63,8 @@ from ..errors import InputError
 from ..parts.catalog import DEFAULT_PART_VERSION, _check_version
 from ..setups.protocol import Check, StageOutcome
 from ..tasks import Task
-from .controllers import CB3_CONTROL_RATE, UR5_JOINT_ACCELERATION, UR5_JOINT_SPEED, SlidesArm, UR5Arm
+from .controllers import (CB3_CONTROL_RATE, JOINT_PROFILES, UR5_JOINT_ACCELERATION, UR5_JOINT_JERK,
+                          UR5_JOINT_SPEED, SlidesArm, UR5Arm)
 from .model import ARMS, MARKER_ROI_UR5
 from .physics import CellPhysics
 from .program import RobotProgram
@@ -76,7 +77,8 @@ VERSION = "2"
 #: The UR5 cell's own version: D415 camera and calibrated hand-eye, flange seated on its face,
 #: finger tips in contact for the whole attempt, the UR5's datasheet repeatability; (4) the marker
 #: detected in a window of the D415 image (``model.MARKER_ROI_UR5``); (5) its fingers, blocks and
-#: release heights calibrated to Table 1 (``taskpose.sim.calibration``).
+#: release heights calibrated to Table 1 (``taskpose.sim.calibration``), and the stop at the force
+#: limit (``CellOptions.stop_at_force_limit``: a failing stage's force is its peak up to the stop).
 UR5_CELL_VERSION = "5"
 
 
@@ -100,7 +102,14 @@ class CellOptions:
     arm : "slides" (the default: six slides and hinges, the cell the shipped data come from) or
         "ur5" (the paper's UR5, module docstring)
     joint_speed, joint_acceleration : rad/s, rad/s², caps of every move of the UR5
+    joint_profile : the UR5's moves: "quintic" (the default) or "double_s", the jerk-limited
+        trapezoid within ``joint_speed``, ``joint_acceleration`` and ``joint_jerk`` (rad/s³)
+        (``controllers.UR5Arm.trajectory``: why it is not the default)
     force_noise : the UR5's CB3 wrench bias and noise (module docstring)
+    stop_at_force_limit : whether the program stops a stage once its force passed the task's limit
+        (``program.RobotProgram.stop_forces``: the attempt's outcome and reason are the same, the
+        failing stage reports its peak up to the stop); None: the arm's default, on for the UR5,
+        off for the slides (whose logged forces are the shipped data's)
     hand_eye : UR5: "calibrated" (the chain uses the transform the cell's chessboard calibration
         finds, ``MujocoCell.calibrate_hand_eye``; a cell without rendering has no camera to
         calibrate and uses the true one) or "nominal" (the simulator's true transform)
@@ -113,6 +122,7 @@ class CellOptions:
                  frames=1, pixel_noise=2.0, open_force=40.0, render=True, variation=True,
                  pad_friction_spread=0.15, metal_friction_spread=0.20, grip_spread=0.10, repeatability=None,
                  arm="slides", joint_speed=UR5_JOINT_SPEED, joint_acceleration=UR5_JOINT_ACCELERATION,
+                 joint_profile="quintic", joint_jerk=UR5_JOINT_JERK, stop_at_force_limit=None,
                  force_noise=True, hand_eye="calibrated", calibration_views=15, calibration_seed=0,
                  parts_version=DEFAULT_PART_VERSION):
         self.release_height = release_height  # None: the part's own (RELEASE_HEIGHT)
@@ -139,7 +149,15 @@ class CellOptions:
         if not (self.joint_speed > 0 and self.joint_acceleration > 0):
             raise ValueError(f"joint_speed and joint_acceleration must be > 0, got {joint_speed!r}, "
                              f"{joint_acceleration!r}")
+        if joint_profile not in JOINT_PROFILES:
+            raise ValueError(f"joint_profile must be one of {JOINT_PROFILES}, got {joint_profile!r}")
+        self.joint_profile = joint_profile
+        self.joint_jerk = float(joint_jerk)
+        if not self.joint_jerk > 0:
+            raise ValueError(f"joint_jerk must be > 0, got {joint_jerk!r}")
         self.force_noise = bool(force_noise)
+        stop = stop_at_force_limit
+        self.stop_at_force_limit = (arm == "ur5") if stop is None else bool(stop)
         if hand_eye not in ("calibrated", "nominal"):
             raise ValueError(f"hand_eye must be 'calibrated' or 'nominal', got {hand_eye!r}")
         self.hand_eye = hand_eye
@@ -182,6 +200,8 @@ class MujocoCell:
         self.physics = CellPhysics(self.part, arm=o.arm, parts_version=o.parts_version, pixel_noise=o.pixel_noise)
         if o.arm != "slides":
             self.version = f"{UR5_CELL_VERSION}-{o.arm}-parts{o.parts_version}"
+            if o.joint_profile != "quintic":  # other moves, other outcomes
+                self.version += f"-{o.joint_profile}"
         self.model, self.data = self.physics.model, self.physics.data
         self.layout, self.spec = self.physics.layout, self.physics.spec
         self.controller = UR5Arm(self.physics, o) if o.arm == "ur5" else SlidesArm(self.physics, o)
@@ -189,6 +209,8 @@ class MujocoCell:
         self.T_model_marker = _trans(z=self.spec.top + 0.0002)
         self.program = RobotProgram(self.physics, self.controller, o, self.T_model_marker)
         self.finger = self.program.finger
+        if o.stop_at_force_limit:
+            self.program.stop_forces = dict(task.f_max)
         self.T_effector_tcp = self.program.T_effector_tcp
         self.T_world_target = self.program.T_world_target
         self.install_goal = self.program.install_goal

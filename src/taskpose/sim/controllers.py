@@ -51,6 +51,11 @@ UR5_JOINT_SPEED = math.pi
 #: 5 rad/s² per joint, "chosen conservatively" (their joint_limits.yaml); URScript's movej default
 #: is 1.4 rad/s² (ur5.UR_MOVEJ_DEFAULT_ACCELERATION), a slower program than the one here.
 UR5_JOINT_ACCELERATION = 5.0
+#: ``arm="ur5"``, ``joint_profile="double_s"``: the jerk cap of every move (rad/s³): the
+#: acceleration ramps over a/j = 33 ms at 5 rad/s², two periods of the 10 Hz servos.
+UR5_JOINT_JERK = 150.0
+#: The UR5's joint move profiles: the quintic (minimum-jerk shape) or the double-S.
+JOINT_PROFILES = ("quintic", "double_s")
 #: The CB3 controller's cycle (Hz): its joint torques and the wrench are read at this rate.
 CB3_CONTROL_RATE = 125.0
 
@@ -323,9 +328,26 @@ class UR5Arm:
             raise SetupFault("unreachable") from None
 
     def trajectory(self, q0, q1, duration, dt):
-        """The quintic joint move q0 -> q1, no shorter than ``duration`` and within the caps; its
-        duration a whole number of steps."""
+        """The joint move q0 -> q1 (``options.joint_profile``: the double-S within the speed,
+        acceleration and jerk caps, or the quintic), no shorter than ``duration``; its duration a
+        whole number of steps.
+
+        Why the quintic stays the default: the servos (PD with velocity feed-forward, no
+        acceleration feed-forward) pass a commanded acceleration through (2ζωs + ω²)/(s + ω)², which
+        overshoots a step by 13.5 % and a ramp over a/j = 33 ms by about 12 % at 10 Hz; the quintic's
+        smooth acceleration is tracked within 0.2 %. Measured on the simulated joints (CB3 cycle),
+        the double-S at 5 rad/s² and 150 rad/s³ peaks at 5.4-5.6 rad/s², and planned at 4.7 rad/s²
+        so that it stays near the cap it is only 6-7 % shorter per attempt than the quintic. And the
+        CB3 estimate, which expects the commanded acceleration, reads the tracking error as force:
+        at 4.7 rad/s² and 150 rad/s³ the canonical grasp of task 1 failed 7 of 30 times by the
+        grasp force limit (30 of 30 with the quintic), and task 1's single-axis successes moved
+        from 47 to 41 of 72."""
         o = self.options
+        if o.joint_profile == "double_s":
+            caps = dict(speed=o.joint_speed, acceleration=o.joint_acceleration, jerk=o.joint_jerk)
+            T = max(float(duration), self._ur5.double_s_duration(q0, q1, **caps), dt)
+            T = math.ceil(T / dt - 1e-9) * dt
+            return self._ur5.double_s_trajectory(q0, q1, dt, duration=T, **caps)
         dq = np.abs(np.asarray(q1) - np.asarray(q0))
         T = max(float(duration), float(np.max(15.0 / 8.0 * dq / o.joint_speed)),
                 float(np.max(np.sqrt(10.0 / math.sqrt(3.0) * dq / o.joint_acceleration))), dt)
@@ -434,40 +456,67 @@ class UR5Arm:
         the joint torques every control cycle; return the peak tared ‖F‖ (N) of the estimates."""
         mj, m, d, physics = self._mj, self.model, self.data, self.physics
         n = len(q)
-        ctrl = self.servo_ctrl(q, qd)
+        # every step's controls (jaws, then the servos), set with one assignment per step
+        C = np.empty((n, m.nu))
+        C[:, 0] = jaw
+        C[:, 1] = jaw
+        C[:, 2:8] = self.servo_ctrl(q, qd)
+        C[:, 8:] = d.ctrl[8:]
         every = self.every
-        picks, taus, qs = [], [], []
+        # the steps whose torques the CB3 reads: those ending a control cycle
+        picks = np.flatnonzero((self._tick + 1 + np.arange(n)) % every == 0)
+        taus, qs = [], []
         trace = self.joint_trace is not None
+        per_step = trace or physics.penetration_trace is not None
         if trace:
             qt = np.empty((n, 6))
         sadr, qadr, dadr, kv = self.sadr, self.qadr, self.dadr, self.kv
-        for k in range(n):
-            d.ctrl[2:8] = ctrl[k]
-            d.ctrl[0] = jaw[k]
-            d.ctrl[1] = jaw[k]
-            sample = (self._tick + 1) % every == 0
-            if sample:
-                q0, v0 = d.qpos[qadr], d.qvel[dadr]
-            mj.mj_step(m, d)
-            self._tick += 1
+        ctrl, step = d.ctrl, mj.mj_step
+        k = 0
+        for p in [*picks.tolist(), None]:
+            stop = n if p is None else p
+            # the steps up to the next reading
+            if per_step:
+                for k in range(k, stop):
+                    ctrl[:] = C[k]
+                    step(m, d)
+                    if physics.penetration_trace is not None:
+                        physics.trace_penetration()
+                    if trace:
+                        qt[k] = d.qpos[qadr]
+                k = stop
+            elif stop > k and (C[k:stop] == C[k]).all():  # held controls: MuJoCo steps them in one call
+                ctrl[:] = C[k]
+                step(m, d, stop - k)
+                k = stop
+            else:
+                for k in range(k, stop):
+                    ctrl[:] = C[k]
+                    step(m, d)
+                k = stop
+            if p is None:
+                break
+            # the reading's step
+            ctrl[:] = C[p]
+            q0, v0 = d.qpos[qadr], d.qvel[dadr]
+            step(m, d)
             if physics.penetration_trace is not None:
                 physics.trace_penetration()
-            if sample:
-                # The joint torque the servo transmits over the step. implicitfast integrates the
-                # servo's velocity term implicitly: the step applies kv·Δv less than the sensor's
-                # explicit value (kv·h·q̈: 3 N m at the shoulder at 5 rad/s², 6 N at the flange).
-                picks.append(k)
-                taus.append(d.sensordata[sadr] - kv * (d.qvel[dadr] - v0))
-                qs.append(q0)
             if trace:
-                qt[k] = d.qpos[qadr]
+                qt[p] = d.qpos[qadr]
+            # The joint torque the servo transmits over the step. implicitfast integrates the
+            # servo's velocity term implicitly: the step applies kv·Δv less than the sensor's
+            # explicit value (kv·h·q̈: 3 N m at the shoulder at 5 rad/s², 6 N at the flange).
+            taus.append(d.sensordata[sadr] - kv * (d.qvel[dadr] - v0))
+            qs.append(q0)
+            k = p + 1
+        self._tick += n
         physics.check_state()
         if trace:
             self.joint_trace.append((d.time - (n - 1 - np.arange(n)) * m.opt.timestep, qt))
-        if not picks:
+        if not len(picks):
             self._last_raw = self._last_force[None] + self._tare
             return float(np.linalg.norm(self._last_force))
-        picks = np.array(picks)
         qs, taus = np.array(qs), np.array(taus)
         F = self.estimate_forces(qs, taus, self.expected_torques(q[picks], qd[picks], qdd[picks]))
         if not np.isfinite(F).all():
