@@ -79,12 +79,10 @@ def installed_offset(name: str) -> np.ndarray:
     return T
 
 
-def motor_block(name: str, block: BlockSpec | None = None) -> list[ConvexPiece]:
-    """Convex pieces of the motor block of part ``name``: top slab with the exact chamfered bore, pin.
-
-    ``block`` : the block's :class:`BlockSpec` (default: ``block_spec(name)``)."""
+def motor_block(name: str) -> list[ConvexPiece]:
+    """Convex pieces of the motor block of part ``name``: top slab with the exact chamfered bore, pin."""
     s: FlangedPart = part_spec(name)
-    b = block_spec(name) if block is None else block
+    b = block_spec(name)
     sx, sy, sz = b.size
     r_bore = s.spigot_r + b.bore_clearance
     depth = s.spigot_len + 0.002

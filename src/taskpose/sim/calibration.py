@@ -15,15 +15,15 @@ stay reproducible.
 """
 from __future__ import annotations
 
-from dataclasses import replace
-
-__all__ = ["FINGERS", "RELEASE_HEIGHT", "BLOCKS", "finger_design", "release_height", "block_design"]
+__all__ = ["FINGERS", "RELEASE_HEIGHT", "finger_design", "release_height"]
 
 #: Per part, changes to the default finger design (``parts.gripper.finger_spec``'s ``design``).
 FINGERS = {
     # tx-: the jaws open 4.2 mm per side (default 6): beyond it a dome lands on the boss
     # rx: tips 4.5 mm either side of the closing axis (2.5): their corners reach the flange
-    "motor_cap_1": {"margin": 0.0042, "tip_half_y": 0.0045},
+    # canonical: the tips 0.15 mm shorter (0.35 mm above the flange, not 0.2): the grasp's tilt
+    # error (up to 0.27 degrees, 0.19 mm at the tips) no longer lands them on it
+    "motor_cap_1": {"margin": 0.0042, "tip_half_y": 0.0045, "tip_raise": 0.00015},
     # tx-: 2.6 mm (3.8); rx: tips 14 mm either side (5); ry+: the right finger 0.45 mm lower
     "motor_frame": {"margin": 0.0026, "tip_half_y": 0.014, "right_drop": 0.00045},
     # ry+: the right finger 0.3 mm lower
@@ -36,12 +36,6 @@ FINGERS = {
 #: pressed onto the block by tz > 0 beyond it (tz+).
 RELEASE_HEIGHT = {"motor_cap_1": 0.0035, "motor_frame": 0.0024}
 
-#: Per part, changes to the motor block's lead-ins (``parts.fixtures.BlockSpec`` fields).
-BLOCKS = {
-    # ty: the bore's chamfer 1.2 mm (2.5)
-    "motor_cap_2": {"bore_chamfer": 0.0012},
-}
-
 
 def finger_design(part: str, arm: str) -> dict | None:
     """The finger design of ``part`` in the cell of ``arm`` (None: the default design)."""
@@ -52,12 +46,3 @@ def release_height(part: str, arm: str) -> float | None:
     """The calibrated release height (m) of ``part`` in the cell of ``arm`` (None: the program's default)."""
     return RELEASE_HEIGHT.get(part) if arm == "ur5" else None
 
-
-def block_design(part: str, arm: str):
-    """The motor block's :class:`~taskpose.parts.fixtures.BlockSpec` of ``part`` in the cell of
-    ``arm`` (None: the default block)."""
-    from ..parts.fixtures import block_spec
-
-    if arm != "ur5" or part not in BLOCKS:
-        return None
-    return replace(block_spec(part), **BLOCKS[part])

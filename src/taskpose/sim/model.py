@@ -40,7 +40,7 @@ from ..parts.catalog import FlangedPart
 from ..parts.collision import ConvexPiece, part_collision
 from ..parts.fixtures import CONTAINER, container, motor_block, start_stand
 from ..parts.gripper import PGN100, finger_pieces, finger_spec, housing_pieces, tcp_offset
-from .calibration import block_design, finger_design
+from .calibration import finger_design
 
 __all__ = ["CellLayout", "cell_layout", "build_xml", "compile_model", "MARKER_TEXTURE_PIXELS", "ARMS",
            "T_FLANGE_HAND", "ur5_base_pose", "ur5_home", "ur5_controller_xml"]
@@ -320,7 +320,7 @@ def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides",
                               visual=True),
                  '</body>']
     if isinstance(s, FlangedPart):
-        target_pieces = motor_block(part, block_design(part, arm))
+        target_pieces = motor_block(part)
     else:
         target_pieces = container()
     target_xml = [f'<body name="target" pos="{_fmt(layout.target)}">',

@@ -226,11 +226,11 @@ class CellPhysics:
         from ..parts.collision import part_collision
         from ..parts.fixtures import container, motor_block, start_stand
         from ..parts.gripper import finger_pieces
-        from .calibration import block_design, finger_design
+        from .calibration import finger_design
 
         mj, m = self._mj, self.model
         pieces = {"part": part_collision(self.part, self.parts_version), "stand": start_stand(self.part),
-                  "target": motor_block(self.part, block_design(self.part, self.arm_name)) if isinstance(self.spec, FlangedPart) else container(),
+                  "target": motor_block(self.part) if isinstance(self.spec, FlangedPart) else container(),
                   "finger_l": finger_pieces(self.part, finger_design(self.part, self.arm_name))[0]}
         pieces["finger_r"] = pieces["finger_l"]  # the mirror image, same pieces in the same order
         out = []

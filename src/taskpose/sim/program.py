@@ -40,8 +40,8 @@ How the program fails, by design of the parts, fingers and fixtures
   fingers on the pedestal; the plate must come to rest inside the container.
 
 The UR5 cell places these mechanisms by its calibrated geometry
-(:mod:`taskpose.sim.calibration`: margins, tip widths, a lower right finger, release
-heights, the blocks' lead-ins), so that each fails at or inside its Table 1 limit.
+(:mod:`taskpose.sim.calibration`: margins, tip widths and heights, a lower right finger,
+release heights), so that each fails at or inside its Table 1 limit.
 """
 from __future__ import annotations
 
