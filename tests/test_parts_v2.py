@@ -83,12 +83,14 @@ def test_version_1_is_todays_geometry_and_the_default(name):
 
 
 @pytest.mark.parametrize("name", PART_NAMES)
-def test_version_2_spec_differs_only_in_features(name):
+def test_version_2_spec_differs_in_features_and_lead_ins(name):
     s1, s2 = part_spec(name, 1), part_spec(name, 2)
     if name == "faceplate":  # the Cranfield faceplate stays
         assert s2 == s1 and _digest(part_mesh(name, 2)) == V1_SHA256[name] and FEATURES_V2[name] == ()
         return
-    assert len(s2.features) >= 2 and replace(s2, features=()) == s1
+    lead_ins = {"hole_chamfer": s1.hole_chamfer, "spigot_chamfer": s1.spigot_chamfer}
+    assert len(s2.features) >= 2 and replace(s2, features=(), **lead_ins) == s1
+    assert s2.hole_chamfer <= s1.hole_chamfer and s2.spigot_chamfer <= s1.spigot_chamfer
     for f in s2.features:
         assert f.imitates and f.add
 
@@ -315,9 +317,10 @@ def test_version_2_features_visible_in_depth(name):
 
 #: The shared verification's support (explained model keypoints, ``estimators.verify.support``) at the
 #: sensor's resolution (2 mm keypoints, distance 2 mm, |cos| >= 0.8): the half turn about z must lose
-#: more than the verification's 5 % margin on version 2 (measured: 0.83-0.93 of the true pose's support
-#: over 4 views), while on version 1 it ties within the sampling noise (0.98-1.03).
-MAX_FLIP_RATIO_V2 = 0.94
+#: more than the verification's 5 % margin on version 2 (measured: 0.83-0.944 of the true pose's support
+#: over the views; motor cap 1's 0.944 since its anti-rotation hole lost its 0.5 mm chamfer, 0.93
+#: before), while on version 1 it ties within the sampling noise (0.98-1.03).
+MAX_FLIP_RATIO_V2 = 0.95
 MIN_FLIP_RATIO_V1 = 0.95
 
 
