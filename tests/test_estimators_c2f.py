@@ -356,3 +356,117 @@ def test_run_estimation_gives_estimate_raw_the_unprepared_cloud(tmp_path):
     t = ds.targets()[0]
     run_estimation(ds, "raw-test", tmp_path / "r.csv", targets=[t], workers=1)
     assert seen and seen[0] == (len(ds.scene_cloud(t.scene_id, t.im_id)), "table")
+
+
+# ------------------------------------------------------------------ speed-ups that must not change results
+def test_pruned_window_search_equals_the_whole_window(scenes):
+    """The projective ICP's ring-by-ring search with pruning associates as the whole window does:
+    from perturbed starts, the same pose and inlier count."""
+    rng = np.random.default_rng(5)
+    for name in ("motor_cap_2", "motor_frame"):
+        s = scenes[name]
+        est = s["est"]
+        sc = est._scene(*est._prepare_raw(s["cloud"]))
+        for _ in range(2):
+            start = s["T"] @ rotation_about(rng.normal(size=3), np.radians(4.0), np.zeros(3))
+            start[:3, 3] += rng.normal(0, 0.004, 3)
+            got = sc.view.icp(start, *est.icp_model_, distances=(0.008, 0.004), kernel=0.004, max_window=6)
+            ref = sc.view.icp(start, *est.icp_model_, distances=(0.008, 0.004), kernel=0.004, max_window=6,
+                              prune=False)
+            np.testing.assert_allclose(got[0], ref[0], rtol=0, atol=1e-12)
+            assert got[1] == ref[1] and got[1] > 500
+
+
+def test_convergence_measures_the_parts_motion_not_the_steps_translation():
+    """A step turning the part about its own centre moves the centre by nothing, one turning it about the
+    sensor's origin 0.5 m away by |w| x 0.5 m: analytic cases of ``_converged``."""
+    from taskpose.estimators.coarse_to_fine import _converged
+
+    T = np.eye(4)
+    T[:3, 3] = [0.0, 0.0, 0.5]
+    centre = np.zeros(3)
+    w = np.array([0.0, 2e-4, 0.0])
+    about_centre = np.concatenate([w, -np.cross(w, T[:3, 3])])  # t = -w x c: the centre stays
+    about_origin = np.concatenate([w, np.zeros(3)])  # the centre moves by w x c: 0.1 mm
+    assert _converged(about_centre, T, centre, 5e-4, 1e-5)
+    assert not _converged(about_origin, T, centre, 5e-4, 1e-5)
+    assert _converged(about_origin, T, centre, 5e-4, 1.01e-4)
+    assert not _converged(about_centre, T, centre, 1e-4, 1e-5)  # the turn itself too large
+
+
+def _pair_costs_reference(view, TA, TB, points, normals, *, tolerance, miss_weight, scale, normal_weight,
+                          front_weight, unexplained_weight, delta, min_cos, footprint):
+    """The pair test by NumPy, from two ``render_depth`` images, case by case as documented."""
+    N = view.z.shape[0]
+    imgs = []
+    for T in (TA, TB):
+        pix, z, n = render_depth(T, points, normals, view.camera, footprint=footprint)
+        zz, nn = np.zeros(N), np.zeros((N, 3))
+        zz[pix], nn[pix] = z, n
+        imgs.append((zz, nn))
+    (za, na), (zb, nb) = imgs
+    costs = [0.0, 0.0]
+    n_d = 0
+    for k in np.flatnonzero((za > 0) | (zb > 0)):
+        if (za[k] > 0) == (zb[k] > 0) and abs(za[k] - zb[k]) <= delta and abs(na[k] @ nb[k]) >= min_cos:
+            continue
+        n_d += 1
+        zo, bg = view.z[k], view.background[k]
+        for h, (zh, nh, zother) in enumerate(((za[k], na[k], zb[k]), (zb[k], nb[k], za[k]))):
+            other_explains = (not bg) and zo > 0 and zother > 0 and abs(zo - zother) <= tolerance
+            if zh <= 0:
+                c = unexplained_weight if other_explains else 0.0
+            elif bg:
+                c = float(abs(zo - zh) > tolerance)
+            elif zo <= 0:
+                c = miss_weight
+            elif zo - zh > tolerance:
+                c = 1.0
+            elif zo - zh < -tolerance:
+                c = front_weight if other_explains else 0.0
+            else:
+                c = min(((zo - zh) / scale) ** 2, 1.0) + normal_weight * (1.0 - abs(nh @ view.normals[k]))
+            costs[h] += c
+    return costs[0], costs[1], n_d
+
+
+def test_pair_costs_compiled_equal_the_reference(scenes):
+    """DepthView.pair_costs (compiled, both renders in one pass) against the NumPy reference, over poses
+    near the truth and the half turn, with every weight switched on."""
+    s = scenes["motor_cap_1"]
+    est = s["est"]
+    sc = est._scene(*est._prepare_raw(s["cloud"]))
+    mp, mn = est.render_model_
+    centre = 0.5 * (s["mesh"].bounds[0] + s["mesh"].bounds[1])
+    rng = np.random.default_rng(11)
+    kw = dict(tolerance=0.004, miss_weight=0.3, scale=0.004, normal_weight=1.0, front_weight=0.8,
+              unexplained_weight=0.9, delta=0.002, min_cos=0.9)
+    for k in range(3):
+        TA = s["T"] @ rotation_about(rng.normal(size=3), np.radians(1.0), np.zeros(3))
+        TB = s["T"] @ rotation_about([0, 0, 1], np.pi + rng.normal(0, 0.05), centre)
+        TB[:3, 3] += rng.normal(0, 0.002, 3)
+        got = sc.view.pair_costs(TA, TB, mp, mn, footprint=0.001 * k, **kw)
+        ref = _pair_costs_reference(sc.view, TA, TB, mp, mn, footprint=0.001 * k, **kw)
+        assert got[2] == ref[2] and got[2] > 200
+        assert got[0] == pytest.approx(ref[0], rel=1e-9) and got[1] == pytest.approx(ref[1], rel=1e-9)
+    # the buffers are left clean: the same call twice gives the same answer
+    assert sc.view.pair_costs(TA, TB, mp, mn, **kw) == sc.view.pair_costs(TA, TB, mp, mn, **kw)
+
+
+@pytest.mark.parametrize("name", ("motor_cap_1", "motor_frame", "motor_cap_2"))
+def test_pair_test_prefers_the_true_pose_to_its_half_turn(name, scenes):
+    """Known case: a version-2 part seen from above with its features, the true pose and its half turn
+    about z each refined by the method's ICP; on the pixels where they differ the true pose costs less,
+    by a clear margin (measured on these views: the half turn costs 1.36-1.52 x the true pose, over
+    4200-7700 discriminating pixels)."""
+    s = scenes[name]
+    est = s["est"]
+    sc = est._scene(*est._prepare_raw(s["cloud"]))
+    centre = 0.5 * (s["mesh"].bounds[0] + s["mesh"].bounds[1])
+    poses = []
+    for F in (np.eye(4), rotation_about([0, 0, 1], np.pi, centre)):
+        _, U = est._refine(s["T"] @ F, "icp", sc)
+        poses.append(est._refine(U, "polish", sc)[1])
+    ct, cf, n = sc.view.pair_costs(*poses, *est.render_model_, miss_weight=0.5, scale=0.0, normal_weight=0.0)
+    assert n > 300, n
+    assert cf > 1.2 * ct, (name, ct, cf, n)

@@ -36,6 +36,19 @@ Stages (:meth:`CoarseToFineEstimator._run`), each with its parameters in the ope
 5. **Flips of the winner**: the best polished hypothesis turned by each flip (always) and by
    the ``n_turns`` best (coarse score) of the turns about the model's axes in ``turn_step_deg``
    steps, each shifted, refined and verified the same way; one that verifies better wins.
+6. **Symmetric-pair test** (``pair_test``, off by default): the winner against its best other
+   contender (a polished flip or turn, or the incumbent it displaced) on the pixels where their
+   renders differ only (:meth:`DepthView.pair_costs`), each pixel scored for both by the same
+   rules, so that a feature one pose has and the other lacks counts for one and against the
+   other. On the design sets it changed as many answers to wrong as to right: the near-ties
+   left are views of a cap lying upside down, its features between the flange and the table,
+   where a noise-free render of the pose and its half turn differ in a few dozen to a few
+   hundred pixels at the gap's edge, about the sensor's noise there.
+
+The projective ICP searches its window ring by ring from the projected pixel and stops at the
+first ring that cannot hold a nearer point (the whole window's association, at a fraction of
+its cost); an ICP distance's steps end when a step turns the part by less than
+``icp_tolerance[0]`` and moves its centre by less than ``icp_tolerance[1]``.
 
 The virtual camera needs no intrinsics: the scene is in the sensor frame, so a pinhole at its
 origin looking along +z has the sensor's rays whatever its focal length; the focal length is
@@ -208,8 +221,8 @@ def _image_normals(z, xyz, H, W, r, max_step):
             k = v * W + u
             if z[k] <= 0.0:
                 continue
-            gx = np.zeros(3)
-            gy = np.zeros(3)
+            # the differences as scalars (a small array per pixel would be allocated per pixel)
+            gx0 = gx1 = gx2 = gy0 = gy1 = gy2 = 0.0
             okx = False
             oky = False
             for s in (r, 1):
@@ -218,34 +231,30 @@ def _image_normals(z, xyz, H, W, r, max_step):
                     b = v * W + max(u - s, 0)
                     za = z[a] > 0.0 and abs(z[a] - z[k]) <= max_step and a != k
                     zb = z[b] > 0.0 and abs(z[b] - z[k]) <= max_step and b != k
-                    if za and zb:
-                        gx = xyz[a] - xyz[b]
-                        okx = True
-                    elif za:
-                        gx = xyz[a] - xyz[k]
-                        okx = True
-                    elif zb:
-                        gx = xyz[k] - xyz[b]
+                    if za or zb:
+                        hi = a if za else k
+                        lo = b if zb else k
+                        gx0 = xyz[hi, 0] - xyz[lo, 0]
+                        gx1 = xyz[hi, 1] - xyz[lo, 1]
+                        gx2 = xyz[hi, 2] - xyz[lo, 2]
                         okx = True
                 if not oky:
                     a = min(v + s, H - 1) * W + u
                     b = max(v - s, 0) * W + u
                     za = z[a] > 0.0 and abs(z[a] - z[k]) <= max_step and a != k
                     zb = z[b] > 0.0 and abs(z[b] - z[k]) <= max_step and b != k
-                    if za and zb:
-                        gy = xyz[a] - xyz[b]
-                        oky = True
-                    elif za:
-                        gy = xyz[a] - xyz[k]
-                        oky = True
-                    elif zb:
-                        gy = xyz[k] - xyz[b]
+                    if za or zb:
+                        hi = a if za else k
+                        lo = b if zb else k
+                        gy0 = xyz[hi, 0] - xyz[lo, 0]
+                        gy1 = xyz[hi, 1] - xyz[lo, 1]
+                        gy2 = xyz[hi, 2] - xyz[lo, 2]
                         oky = True
             if not (okx and oky):
                 continue
-            n0 = gx[1] * gy[2] - gx[2] * gy[1]
-            n1 = gx[2] * gy[0] - gx[0] * gy[2]
-            n2 = gx[0] * gy[1] - gx[1] * gy[0]
+            n0 = gx1 * gy2 - gx2 * gy1
+            n1 = gx2 * gy0 - gx0 * gy2
+            n2 = gx0 * gy1 - gx1 * gy0
             L = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
             if L < 1e-15:
                 continue
@@ -377,17 +386,40 @@ def _rodrigues(w):
 
 
 @numba.njit(cache=True)
+def _converged(x, T, centre, tol_angle, tol_shift):
+    """Whether an ICP step x = (rotation vector, translation), applied on the left to T, turns the
+    model by less than ``tol_angle`` (rad) and moves its ``centre`` (model frame) by less than
+    ``tol_shift`` (m). (The step's translation alone is no measure: a turn about the sensor's
+    origin moves a part 0.5 m away along with it.)"""
+    cx = T[0, 0] * centre[0] + T[0, 1] * centre[1] + T[0, 2] * centre[2] + T[0, 3]
+    cy = T[1, 0] * centre[0] + T[1, 1] * centre[1] + T[1, 2] * centre[2] + T[1, 3]
+    cz = T[2, 0] * centre[0] + T[2, 1] * centre[1] + T[2, 2] * centre[2] + T[2, 3]
+    # to first order the centre moves by w x c + t
+    mx = x[1] * cz - x[2] * cy + x[3]
+    my = x[2] * cx - x[0] * cz + x[4]
+    mz = x[0] * cy - x[1] * cx + x[5]
+    return (np.sqrt(x[0] ** 2 + x[1] ** 2 + x[2] ** 2) < tol_angle
+            and np.sqrt(mx * mx + my * my + mz * mz) < tol_shift)
+
+
+@numba.njit(cache=True)
 def _icp_projective(mp, mn, T0, f, cx, cy, H, W, obs_z, obs_xyz, obs_n, obs_bg, dist, kernel, iterations, min_cos,
-                    win):
+                    win, prune=True, tol_angle=1e-6, tol_shift=1e-6):
     """Point-to-plane ICP with projective data association and a Tukey kernel.
 
     Each front-facing model point meets the nearest observed point among the pixels within
     ``win`` of its own (projective association, Blais & Levine 1995, KinectFusion's ICP, widened
-    to a window so that edges and holes pull in the image plane too)."""
+    to a window so that edges and holes pull in the image plane too). The window is searched ring
+    by ring from the centre; with ``prune`` the search stops when no farther ring can hold a
+    nearer point (the same association as the whole window, at a fraction of its cost)."""
     T = T0.copy()
     n_in = 0
     rmse = np.inf
     d2max = dist * dist
+    centre = np.zeros(3)
+    for i in range(len(mp)):
+        centre += mp[i]
+    centre /= max(len(mp), 1)
     for _ in range(iterations):
         A = np.zeros((6, 6))
         b = np.zeros(6)
@@ -411,18 +443,31 @@ def _icp_projective(mp, mn, T0, f, cx, cy, H, W, obs_z, obs_xyz, obs_n, obs_bg, 
                 continue
             k = -1
             best = d2max
-            for vv in range(max(v - win, 0), min(v + win + 1, H)):
-                for uu in range(max(u - win, 0), min(u + win + 1, W)):
-                    kk = vv * W + uu
-                    if obs_z[kk] <= 0.0 or obs_bg[kk]:
+            # rings of pixels around (u, v), nearest first; a point r pixels out lies at least
+            # (r - 1) x rho from this one (rho: the span of a pixel across the ray at this point,
+            # with 10 % to spare), so once the best is nearer the rest cannot beat it
+            rho = 0.9 * pz * pz / (f * np.sqrt(px * px + py * py + pz * pz))
+            for ring in range(win + 1):
+                if prune and ring >= 2 and best <= ((ring - 1) * rho) ** 2:
+                    break
+                for vv in range(v - ring, v + ring + 1):
+                    if vv < 0 or vv >= H:
                         continue
-                    ex = px - obs_xyz[kk, 0]
-                    ey = py - obs_xyz[kk, 1]
-                    ez = pz - obs_xyz[kk, 2]
-                    e2 = ex * ex + ey * ey + ez * ez
-                    if e2 <= best:
-                        best = e2
-                        k = kk
+                    # the ring's top and bottom rows whole, its other rows at both ends
+                    stride = 1 if (vv == v - ring or vv == v + ring) else 2 * ring
+                    for uu in range(u - ring, u + ring + 1, stride):
+                        if uu < 0 or uu >= W:
+                            continue
+                        kk = vv * W + uu
+                        if obs_z[kk] <= 0.0 or obs_bg[kk]:
+                            continue
+                        ex = px - obs_xyz[kk, 0]
+                        ey = py - obs_xyz[kk, 1]
+                        ez = pz - obs_xyz[kk, 2]
+                        e2 = ex * ex + ey * ey + ez * ez
+                        if e2 < best or (e2 == best and k < 0):
+                            best = e2
+                            k = kk
             if k < 0:
                 continue
             qx, qy, qz = obs_xyz[k, 0], obs_xyz[k, 1], obs_xyz[k, 2]
@@ -455,9 +500,100 @@ def _icp_projective(mp, mn, T0, f, cx, cy, H, W, obs_z, obs_xyz, obs_n, obs_bg, 
         dT[:3, 3] = x[3:]
         T = dT @ T
         rmse = np.sqrt(sse / n_in)
-        if np.sqrt(x[0] ** 2 + x[1] ** 2 + x[2] ** 2) < 1e-6 and np.sqrt(x[3] ** 2 + x[4] ** 2 + x[5] ** 2) < 1e-6:
+        if _converged(x, T, centre, tol_angle, tol_shift):
             break
     return T, n_in, rmse
+
+
+@numba.njit(cache=True)
+def _zbuffer(mp, mn, T, f, cx, cy, H, W, footprint, zbuf, nbuf, mark, touched, n_t):
+    """z-buffer the front-facing model points at pose T into ``zbuf``, ``nbuf`` (as ``_render_agreement``
+    renders); pixels not yet ``mark``-ed are marked and appended to ``touched`` from ``n_t``: the new count."""
+    for i in range(len(mp)):
+        px = T[0, 0] * mp[i, 0] + T[0, 1] * mp[i, 1] + T[0, 2] * mp[i, 2] + T[0, 3]
+        py = T[1, 0] * mp[i, 0] + T[1, 1] * mp[i, 1] + T[1, 2] * mp[i, 2] + T[1, 3]
+        pz = T[2, 0] * mp[i, 0] + T[2, 1] * mp[i, 1] + T[2, 2] * mp[i, 2] + T[2, 3]
+        nx = T[0, 0] * mn[i, 0] + T[0, 1] * mn[i, 1] + T[0, 2] * mn[i, 2]
+        ny = T[1, 0] * mn[i, 0] + T[1, 1] * mn[i, 1] + T[1, 2] * mn[i, 2]
+        nz = T[2, 0] * mn[i, 0] + T[2, 1] * mn[i, 1] + T[2, 2] * mn[i, 2]
+        if pz <= 1e-6 or nx * px + ny * py + nz * pz >= 0.0:
+            continue
+        uf = f * px / pz + cx
+        vf = f * py / pz + cy
+        half = 0.5 * footprint * f / pz
+        u0 = max(int(np.floor(uf - half)), 0)
+        u1 = min(int(np.floor(uf + half)), W - 1)
+        v0 = max(int(np.floor(vf - half)), 0)
+        v1 = min(int(np.floor(vf + half)), H - 1)
+        for v in range(v0, v1 + 1):
+            for u in range(u0, u1 + 1):
+                k = v * W + u
+                if not mark[k]:
+                    mark[k] = True
+                    touched[n_t] = k
+                    n_t += 1
+                if zbuf[k] != 0.0 and pz >= zbuf[k]:
+                    continue
+                zbuf[k] = pz
+                nbuf[k, 0] = nx
+                nbuf[k, 1] = ny
+                nbuf[k, 2] = nz
+    return n_t
+
+
+@numba.njit(cache=True)
+def _pixel_cost(zh, nh, zo_, zother, no, bg, tol, miss, scale, normal_w, front_w, unexplained_w):
+    """One pixel's cost to a hypothesis rendering depth ``zh`` (0: nothing) beside the other's ``zother``
+    (:meth:`DepthView.pair_costs`)."""
+    if zh <= 0.0:
+        # the hypothesis says: no part here; an observed surface the other explains says otherwise
+        if not bg and zo_ > 0.0 and zother > 0.0 and abs(zo_ - zother) <= tol:
+            return unexplained_w
+        return 0.0
+    if bg:
+        return 1.0 if abs(zo_ - zh) > tol else 0.0
+    if zo_ <= 0.0:
+        return miss
+    d = zo_ - zh
+    if d > tol:
+        return 1.0  # seen through
+    if d < -tol:
+        # something in front: a feature this hypothesis lacks if the other explains it, else an occlusion
+        return front_w if (zother > 0.0 and abs(zo_ - zother) <= tol) else 0.0
+    c = 0.0
+    if scale > 0.0:
+        c = min((d / scale) ** 2, 1.0)
+    if normal_w > 0.0:
+        c += normal_w * (1.0 - abs(nh[0] * no[0] + nh[1] * no[1] + nh[2] * no[2]))
+    return c
+
+
+@numba.njit(cache=True)
+def _pair_costs(mp, mn, TA, TB, f, cx, cy, H, W, obs_z, obs_n, obs_bg, za, na, zb, nb, mark, touched, footprint,
+                tol, miss, scale, normal_w, front_w, unexplained_w, delta, min_cos):
+    """Costs of two poses on the pixels where their renders differ: ``(cost A, cost B, pixels)``."""
+    n_t = _zbuffer(mp, mn, TA, f, cx, cy, H, W, footprint, za, na, mark, touched, 0)
+    n_t = _zbuffer(mp, mn, TB, f, cx, cy, H, W, footprint, zb, nb, mark, touched, n_t)
+    ca = 0.0
+    cb = 0.0
+    n_d = 0
+    for q in range(n_t):
+        k = touched[q]
+        a, b = za[k], zb[k]
+        differ = (a > 0.0) != (b > 0.0)
+        if not differ:  # both render it
+            cos = abs(na[k, 0] * nb[k, 0] + na[k, 1] * nb[k, 1] + na[k, 2] * nb[k, 2])
+            differ = abs(a - b) > delta or cos < min_cos
+        if differ:
+            n_d += 1
+            ca += _pixel_cost(a, na[k], obs_z[k], b, obs_n[k], obs_bg[k], tol, miss, scale, normal_w, front_w,
+                              unexplained_w)
+            cb += _pixel_cost(b, nb[k], obs_z[k], a, obs_n[k], obs_bg[k], tol, miss, scale, normal_w, front_w,
+                              unexplained_w)
+        za[k] = 0.0
+        zb[k] = 0.0
+        mark[k] = False
+    return ca, cb, n_d
 
 
 class DepthView:
@@ -487,6 +623,7 @@ class DepthView:
         self._zbuf = np.zeros(H * W)
         self._nbuf = np.zeros((H * W, 3))
         self._touched = np.zeros(0, dtype=np.int64)
+        self._pair_buf = None  # two depth and normal images and a pixel mark (pair_costs)
 
     def normals_at(self, points):
         """The image's normal at each point's pixel (N, 3); zeros where the pixel is empty."""
@@ -508,12 +645,54 @@ class DepthView:
                                      float(behind_weight), float(bool(soft)), float(footprint))
         return float(score), dict(zip(("rendered", "explained", "behind", "missing", "occluded"), map(int, n)))
 
+    def pair_costs(self, TA, TB, points, normals, *, tolerance: float = 0.004, miss_weight: float = 0.0,
+                   scale: float = 0.004, normal_weight: float = 1.0, front_weight: float = 1.0,
+                   unexplained_weight: float = 1.0, delta: float = 0.002, min_cos: float = 0.9,
+                   footprint: float = 0.0):
+        """A symmetric-pair test: the cost of each of two poses on the pixels where their renders differ.
+
+        Where two poses render alike (both, within ``delta`` (m) and with normals within
+        ``acos(min_cos)``), they explain the observation alike: those pixels say nothing. On the
+        others each pose pays, per pixel: where it renders depth ``z_h``,
+
+        - the sensor sees the support, more than ``tolerance`` off: 1; nothing observed: ``miss_weight``;
+        - seen through (``z_o - z_h > tolerance``): 1;
+        - something in front (``z_o - z_h < -tolerance``): ``front_weight`` when the other pose
+          explains that depth (a feature this pose lacks), else 0 (an occlusion);
+        - agreement: ``min(((z_o - z_h) / scale)^2, 1)`` plus ``normal_weight x (1 - |n_h . n_o|)``;
+
+        and where it renders nothing, ``unexplained_weight`` when the other pose explains the observed
+        depth there. The lower cost is the better pose. Unlike the agreement score, which sums over
+        all rendered pixels, only the discriminating pixels count, and each by how close, in depth
+        and in orientation, it is to each pose (a feature a few millimetres high and its side walls).
+
+        Returns ``(cost A, cost B, discriminating pixels)``.
+        """
+        H, W = self.camera.shape
+        if len(self._touched) < H * W:  # each pixel marked once
+            self._touched = np.zeros(H * W, dtype=np.int64)
+        if self._pair_buf is None:
+            self._pair_buf = (np.zeros(H * W), np.zeros((H * W, 3)), np.zeros(H * W), np.zeros((H * W, 3)),
+                              np.zeros(H * W, dtype=np.bool_))
+        za, na, zb, nb, mark = self._pair_buf
+        c = self.camera
+        ca, cb, n = _pair_costs(points, normals, np.ascontiguousarray(TA, dtype=np.float64),
+                                np.ascontiguousarray(TB, dtype=np.float64), c.f, c.cx, c.cy, H, W, self.z,
+                                self.normals, self.background, za, na, zb, nb, mark, self._touched,
+                                float(footprint), float(tolerance), float(miss_weight), float(scale),
+                                float(normal_weight), float(front_weight), float(unexplained_weight), float(delta),
+                                float(min_cos))
+        return float(ca), float(cb), int(n)
+
     def icp(self, T, points, normals, *, distances, iterations: int = 10, kernel: float = 0.0,
-            min_cos: float = 0.5, max_window: int = 4):
+            min_cos: float = 0.5, max_window: int = 4, prune: bool = True, tolerance=(1e-6, 1e-6)):
         """T refined once per correspondence distance (m), coarse to fine: ``T, n_inliers, rmse``.
 
         The association window spans the distance at the camera's nominal pixel size
-        (``VirtualCamera.pixel_size``), at most ``max_window`` pixels either side.
+        (``VirtualCamera.pixel_size``), at most ``max_window`` pixels either side; ``prune``
+        stops its search at the first ring that cannot hold a nearer point (False: the whole window).
+        A distance's steps end when one turns the model by less than ``tolerance[0]`` (rad) and
+        moves its centre by less than ``tolerance[1]`` (m).
         """
         c = self.camera
         T = np.ascontiguousarray(T, dtype=np.float64)
@@ -522,7 +701,8 @@ class DepthView:
             win = int(np.clip(np.ceil(float(dist) / c.pixel_size), 1, max_window))
             T, n, rmse = _icp_projective(points, normals, T, c.f, c.cx, c.cy, c.shape[0], c.shape[1], self.z,
                                          self.xyz, self.normals, self.background, float(dist), float(kernel or 0.0),
-                                         int(iterations), float(min_cos), win)
+                                         int(iterations), float(min_cos), win, bool(prune),
+                                         float(tolerance[0]), float(tolerance[1]))
         return T, int(n), float(rmse)
 
 
@@ -665,7 +845,7 @@ def pose_distance(A, B, symmetries=()):
 
 
 def icp(T, source_points, source_normals, target_points, target_normals, *, distances, iterations: int = 10,
-        kernel: float = 0.0, min_cos: float = 0.5, max_points: int = 3000, tree=None):
+        kernel: float = 0.0, min_cos: float = 0.5, max_points: int = 3000, tree=None, tolerance=(1e-6, 1e-6)):
     """Point-to-plane ICP of a model onto a scene with nearest-neighbour association, coarse to fine.
 
     Chen & Medioni 1992 ("Object modelling by registration of multiple range images"), linearised
@@ -684,6 +864,8 @@ def icp(T, source_points, source_normals, target_points, target_normals, *, dist
     target_points, target_normals : (N, 3) float, sensor frame, metres; unit normals towards the sensor
     distances : sequence of float, metres, correspondence distances, coarse to fine
     tree : scipy.spatial.cKDTree of ``target_points`` or None (built here)
+    tolerance : (rad, m), a distance's steps end at one that turns the model by less than the
+        first and moves its centre by less than the second (``_converged``)
 
     Returns
     -------
@@ -701,6 +883,7 @@ def icp(T, source_points, source_normals, target_points, target_normals, *, dist
     target_normals = np.asarray(target_normals, dtype=np.float64)
     if tree is None:
         tree = cKDTree(target_points)
+    centre = source_points.mean(axis=0) if len(source_points) else np.zeros(3)
     n_in, rmse = 0, np.inf
     for dist in distances:
         for _ in range(int(iterations)):
@@ -728,7 +911,7 @@ def icp(T, source_points, source_normals, target_points, target_normals, *, dist
             dT[:3, 3] = x[3:]
             T = dT @ T
             n_in, rmse = int(len(p)), float(np.sqrt(np.mean(r ** 2)))
-            if np.linalg.norm(x[:3]) < 1e-6 and np.linalg.norm(x[3:]) < 1e-6:
+            if _converged(x, T, centre, float(tolerance[0]), float(tolerance[1])):
                 break
     return T, n_in, rmse
 
@@ -756,6 +939,11 @@ class CoarseToFineEstimator(Estimator):
         distances of the three stages, coarse to fine
     icp_kernel : float, m, Tukey kernel of the ICP residuals
     icp_iterations : int, least-squares steps per correspondence distance
+    pair_test : bool, step 6 (:meth:`_pair_step`): the winner against its best other contender on
+        the pixels where they differ; pair_within : float, relative agreement within which a
+        contender is compared; pair_delta : float, m, renders differing by more differ
+    icp_tolerance : (rad, m), a distance's steps end at one turning the model by less than the first
+        and moving its centre by less than the second
     icp_window : int, pixels, widest search window of the projective association
     nn_stages : stages ("icp", "polish", "fine") that associate nearest neighbours, not by projection
     nn_max_points : int, model points used per nearest-neighbour ICP step (an even subset)
@@ -799,7 +987,9 @@ class CoarseToFineEstimator(Estimator):
                  n_turns: int = 3, icp_window: int = 6, nn_stages=("polish", "fine"),
                  icp_iterations: int = 10, nn_max_points: int = 3000, soft_agreement: bool = False,
                  normal_radius: float = 0.004, min_scene_points: int = 30, render_footprint: float = 0.0,
-                 sensor_pixels: bool = False, polish_flips: bool = False, seed: int | None = 0):
+                 sensor_pixels: bool = False, polish_flips: bool = False, icp_tolerance=(1e-6, 1e-6),
+                 pair_test: bool = False, pair_within: float = 0.1, pair_delta: float = 0.002,
+                 seed: int | None = 0):
         self.n_ppf = n_ppf
         self.ppf_step = ppf_step
         self.ppf_angle_deg = ppf_angle_deg
@@ -841,6 +1031,10 @@ class CoarseToFineEstimator(Estimator):
         self.render_footprint = render_footprint
         self.sensor_pixels = sensor_pixels
         self.polish_flips = polish_flips
+        self.icp_tolerance = icp_tolerance
+        self.pair_test = pair_test
+        self.pair_within = pair_within
+        self.pair_delta = pair_delta
         self.seed = seed
 
     # ----------------------------------------------------------------- fit
@@ -968,10 +1162,12 @@ class CoarseToFineEstimator(Estimator):
                         "fine": (self.fine_model_, self.fine_distances)}[stage]
         if stage in self.nn_stages:
             U, _, _ = icp(T, *model, sc.pts, sc.nrm, tree=sc.tree, distances=dists, kernel=self.icp_kernel,
-                          iterations=int(self.icp_iterations), max_points=int(self.nn_max_points))
+                          iterations=int(self.icp_iterations), max_points=int(self.nn_max_points),
+                          tolerance=self.icp_tolerance)
         else:
             U, _, _ = sc.view.icp(T, *model, distances=dists, kernel=self.icp_kernel,
-                                  iterations=int(self.icp_iterations), max_window=int(self.icp_window))
+                                  iterations=int(self.icp_iterations), max_window=int(self.icp_window),
+                                  tolerance=self.icp_tolerance)
         if not np.isfinite(U).all() or np.linalg.norm(U[:3, 3] - T[:3, 3]) > 0.5 * self.diameter_:
             U = T
         return self._agreement(sc.view, U)[0], U
@@ -1041,20 +1237,53 @@ class CoarseToFineEstimator(Estimator):
         n_flips = len(self.flips_)
         tries = list(range(n_flips)) + [n_flips + k for k in np.argsort(-alt_scores[n_flips:], kind="stable")
                                         [:int(self.n_turns)]]
+        pair = bool(self.pair_test)
+        contenders = [(best_score, best)]  # the polished poses step 6 may compare with the winner
         for k in tries:
             s, U = refine(alts[k], "icp")
-            if self.polish_flips or s > best_score:  # polished or not, compared with a polished incumbent
+            # polished or not, compared with a polished incumbent; for step 6 every flip is polished
+            if self.polish_flips or s > best_score or (pair and k < n_flips):
                 s, U = refine(U, "polish")
+                contenders.append((s, U))
                 if s > best_score:
                     best_score, best = s, U
         lap("flips")
         if not np.isfinite(best_score):
             raise EstimationError(f"no hypothesis shows {int(self.min_pixels)} pixels in the depth image")
         _, best = refine(best, "fine")
-        score, counts = self._agreement(view, best)
         lap("fine")
-        return best, score / max(counts["rendered"], 1), {
-            "n_hypotheses": len(hyps), "n_refined": len(refined), "agreement": counts, "timing": timing}
+        pair_info = None
+        if pair:
+            best, pair_info = self._pair_step(best, best_score, contenders, sc)
+            lap("pair")
+        score, counts = self._agreement(view, best)
+        extras = {"n_hypotheses": len(hyps), "n_refined": len(refined), "agreement": counts, "timing": timing}
+        if pair_info is not None:
+            extras["pair"] = pair_info
+        return best, score / max(counts["rendered"], 1), extras
+
+    def _pair_step(self, best, best_score, contenders, sc):
+        """Step 6: the winner against the best other polished contender (a flip or turn of it, or the
+        incumbent it displaced) by the symmetric-pair test (:meth:`DepthView.pair_costs`).
+
+        The contender, if its agreement is within ``pair_within`` (relative) of the winner's and it is
+        not alike (``_distinct``), is refined by the last ICP stage too; the lower cost wins.
+        Returns ``(T, info)``: info holds both costs, the discriminating pixels and whether it switched.
+        """
+        others = [(s, U) for s, U in contenders if np.isfinite(s) and self._distinct(best, U)]
+        if not others:
+            return best, {"switched": False, "pixels": 0}
+        s, U = max(others, key=lambda c: c[0])
+        if s < best_score - float(self.pair_within) * abs(best_score):
+            return best, {"switched": False, "pixels": 0}
+        _, B = self._refine(U, "fine", sc)
+        ca, cb, n = sc.view.pair_costs(best, B, *self.render_model_, tolerance=self.depth_tolerance,
+                                       miss_weight=self.miss_weight, scale=0.0, normal_weight=0.0,
+                                       front_weight=1.0, unexplained_weight=1.0, delta=float(self.pair_delta),
+                                       min_cos=float(np.cos(np.radians(25.0))), footprint=float(self.render_footprint))
+        switched = cb < ca
+        return (B if switched else best), {"switched": bool(switched), "pixels": n, "cost": round(ca, 2),
+                                           "cost_other": round(cb, 2)}
 
     def _ppf_poses(self, scene_points, scene_normals, rng) -> list:
         """PPF pose clusters of each segment of the scene, most voted first within each segment.
