@@ -277,14 +277,15 @@ def test_wrench_at_rest_is_tared_and_noise_has_the_stated_spread():
     assert 0.7 * sigma < r.std(axis=0).mean() < 1.4 * sigma
 
 
-def test_hold_a_part_grasped_2_degrees_off_is_carried_2_degrees_off():
-    """Coulomb friction with noslip at the pads: grasped 2 deg off about the closing axis (task 2) or
-    the vertical (task 1), the part stays 2 deg off in the hand through lift and carry, within the
-    pads' compliance (0.1 deg)."""
-    for name, axis in (("task2", 3), ("task1", 5)):
+def test_hold_a_part_grasped_off_is_carried_off():
+    """Coulomb friction with noslip at the pads: grasped off about the closing axis (task 2, 1 deg) or
+    the vertical (task 1, 2 deg), the part stays that far off in the hand through lift and carry,
+    within the pads' compliance (0.1 deg). (Task 2's calibrated finger tips reach its flange from
+    about 1.6 deg about the closing axis, so 2 deg there is no longer a clean grasp.)"""
+    for name, axis, off in (("task2", 3, 1.0), ("task1", 5, 2.0)):
         cell, T_mg = _cell(name, render=False, variation=False)
         poses = {}
-        for deg in (0.0, 2.0):
+        for deg in (0.0, off):
             theta = np.zeros(6)
             theta[axis] = np.deg2rad(deg)
             out = _grasp(cell, T_mg, theta)
@@ -298,9 +299,9 @@ def test_hold_a_part_grasped_2_degrees_off_is_carried_2_degrees_off():
         def angle(A, B):
             return np.degrees(se3.rotation_error(A[:3, :3], B[:3, :3]))
 
-        (g0, c0), (g2, c2) = poses[0.0], poses[2.0]
-        assert angle(g2, g0) == pytest.approx(2.0, abs=0.1), name
-        assert angle(c2, c0) == pytest.approx(2.0, abs=0.1), name
+        (g0, c0), (g2, c2) = poses[0.0], poses[off]
+        assert angle(g2, g0) == pytest.approx(off, abs=0.1), name
+        assert angle(c2, c0) == pytest.approx(off, abs=0.1), name
         assert angle(c2, g2) < 0.1 and np.linalg.norm(c2[:3, 3] - g2[:3, 3]) < 0.1e-3, name
 
 
