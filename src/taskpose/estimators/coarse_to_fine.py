@@ -36,14 +36,6 @@ Stages (:meth:`CoarseToFineEstimator._run`), each with its parameters in the ope
 5. **Flips of the winner**: the best polished hypothesis turned by each flip (always) and by
    the ``n_turns`` best (coarse score) of the turns about the model's axes in ``turn_step_deg``
    steps, each shifted, refined and verified the same way; one that verifies better wins.
-6. **Symmetric-pair test** (``pair_test``, off by default): the winner against its best other
-   contender (a polished flip or turn, or the incumbent it displaced) on the pixels where their
-   renders differ only (:meth:`DepthView.pair_costs`), each pixel scored for both by the same
-   rules, so that a feature one pose has and the other lacks counts for one and against the
-   other. On the design sets it changed as many answers to wrong as to right: the near-ties
-   left are views of a cap lying upside down, its features between the flange and the table,
-   where a noise-free render of the pose and its half turn differ in a few dozen to a few
-   hundred pixels at the gap's edge, about the sensor's noise there.
 
 The projective ICP searches its window ring by ring from the projected pixel and stops at the
 first ring that cannot hold a nearer point (the whole window's association, at a fraction of
@@ -505,97 +497,6 @@ def _icp_projective(mp, mn, T0, f, cx, cy, H, W, obs_z, obs_xyz, obs_n, obs_bg, 
     return T, n_in, rmse
 
 
-@numba.njit(cache=True)
-def _zbuffer(mp, mn, T, f, cx, cy, H, W, footprint, zbuf, nbuf, mark, touched, n_t):
-    """z-buffer the front-facing model points at pose T into ``zbuf``, ``nbuf`` (as ``_render_agreement``
-    renders); pixels not yet ``mark``-ed are marked and appended to ``touched`` from ``n_t``: the new count."""
-    for i in range(len(mp)):
-        px = T[0, 0] * mp[i, 0] + T[0, 1] * mp[i, 1] + T[0, 2] * mp[i, 2] + T[0, 3]
-        py = T[1, 0] * mp[i, 0] + T[1, 1] * mp[i, 1] + T[1, 2] * mp[i, 2] + T[1, 3]
-        pz = T[2, 0] * mp[i, 0] + T[2, 1] * mp[i, 1] + T[2, 2] * mp[i, 2] + T[2, 3]
-        nx = T[0, 0] * mn[i, 0] + T[0, 1] * mn[i, 1] + T[0, 2] * mn[i, 2]
-        ny = T[1, 0] * mn[i, 0] + T[1, 1] * mn[i, 1] + T[1, 2] * mn[i, 2]
-        nz = T[2, 0] * mn[i, 0] + T[2, 1] * mn[i, 1] + T[2, 2] * mn[i, 2]
-        if pz <= 1e-6 or nx * px + ny * py + nz * pz >= 0.0:
-            continue
-        uf = f * px / pz + cx
-        vf = f * py / pz + cy
-        half = 0.5 * footprint * f / pz
-        u0 = max(int(np.floor(uf - half)), 0)
-        u1 = min(int(np.floor(uf + half)), W - 1)
-        v0 = max(int(np.floor(vf - half)), 0)
-        v1 = min(int(np.floor(vf + half)), H - 1)
-        for v in range(v0, v1 + 1):
-            for u in range(u0, u1 + 1):
-                k = v * W + u
-                if not mark[k]:
-                    mark[k] = True
-                    touched[n_t] = k
-                    n_t += 1
-                if zbuf[k] != 0.0 and pz >= zbuf[k]:
-                    continue
-                zbuf[k] = pz
-                nbuf[k, 0] = nx
-                nbuf[k, 1] = ny
-                nbuf[k, 2] = nz
-    return n_t
-
-
-@numba.njit(cache=True)
-def _pixel_cost(zh, nh, zo_, zother, no, bg, tol, miss, scale, normal_w, front_w, unexplained_w):
-    """One pixel's cost to a hypothesis rendering depth ``zh`` (0: nothing) beside the other's ``zother``
-    (:meth:`DepthView.pair_costs`)."""
-    if zh <= 0.0:
-        # the hypothesis says: no part here; an observed surface the other explains says otherwise
-        if not bg and zo_ > 0.0 and zother > 0.0 and abs(zo_ - zother) <= tol:
-            return unexplained_w
-        return 0.0
-    if bg:
-        return 1.0 if abs(zo_ - zh) > tol else 0.0
-    if zo_ <= 0.0:
-        return miss
-    d = zo_ - zh
-    if d > tol:
-        return 1.0  # seen through
-    if d < -tol:
-        # something in front: a feature this hypothesis lacks if the other explains it, else an occlusion
-        return front_w if (zother > 0.0 and abs(zo_ - zother) <= tol) else 0.0
-    c = 0.0
-    if scale > 0.0:
-        c = min((d / scale) ** 2, 1.0)
-    if normal_w > 0.0:
-        c += normal_w * (1.0 - abs(nh[0] * no[0] + nh[1] * no[1] + nh[2] * no[2]))
-    return c
-
-
-@numba.njit(cache=True)
-def _pair_costs(mp, mn, TA, TB, f, cx, cy, H, W, obs_z, obs_n, obs_bg, za, na, zb, nb, mark, touched, footprint,
-                tol, miss, scale, normal_w, front_w, unexplained_w, delta, min_cos):
-    """Costs of two poses on the pixels where their renders differ: ``(cost A, cost B, pixels)``."""
-    n_t = _zbuffer(mp, mn, TA, f, cx, cy, H, W, footprint, za, na, mark, touched, 0)
-    n_t = _zbuffer(mp, mn, TB, f, cx, cy, H, W, footprint, zb, nb, mark, touched, n_t)
-    ca = 0.0
-    cb = 0.0
-    n_d = 0
-    for q in range(n_t):
-        k = touched[q]
-        a, b = za[k], zb[k]
-        differ = (a > 0.0) != (b > 0.0)
-        if not differ:  # both render it
-            cos = abs(na[k, 0] * nb[k, 0] + na[k, 1] * nb[k, 1] + na[k, 2] * nb[k, 2])
-            differ = abs(a - b) > delta or cos < min_cos
-        if differ:
-            n_d += 1
-            ca += _pixel_cost(a, na[k], obs_z[k], b, obs_n[k], obs_bg[k], tol, miss, scale, normal_w, front_w,
-                              unexplained_w)
-            cb += _pixel_cost(b, nb[k], obs_z[k], a, obs_n[k], obs_bg[k], tol, miss, scale, normal_w, front_w,
-                              unexplained_w)
-        za[k] = 0.0
-        zb[k] = 0.0
-        mark[k] = False
-    return ca, cb, n_d
-
-
 class DepthView:
     """The observed scene as a depth image of a :class:`VirtualCamera`: depth, points and normals per pixel.
 
@@ -623,7 +524,6 @@ class DepthView:
         self._zbuf = np.zeros(H * W)
         self._nbuf = np.zeros((H * W, 3))
         self._touched = np.zeros(0, dtype=np.int64)
-        self._pair_buf = None  # two depth and normal images and a pixel mark (pair_costs)
 
     def normals_at(self, points):
         """The image's normal at each point's pixel (N, 3); zeros where the pixel is empty."""
@@ -644,45 +544,6 @@ class DepthView:
                                      self._touched, float(tolerance), float(min_cos), float(miss_weight),
                                      float(behind_weight), float(bool(soft)), float(footprint))
         return float(score), dict(zip(("rendered", "explained", "behind", "missing", "occluded"), map(int, n)))
-
-    def pair_costs(self, TA, TB, points, normals, *, tolerance: float = 0.004, miss_weight: float = 0.0,
-                   scale: float = 0.004, normal_weight: float = 1.0, front_weight: float = 1.0,
-                   unexplained_weight: float = 1.0, delta: float = 0.002, min_cos: float = 0.9,
-                   footprint: float = 0.0):
-        """A symmetric-pair test: the cost of each of two poses on the pixels where their renders differ.
-
-        Where two poses render alike (both, within ``delta`` (m) and with normals within
-        ``acos(min_cos)``), they explain the observation alike: those pixels say nothing. On the
-        others each pose pays, per pixel: where it renders depth ``z_h``,
-
-        - the sensor sees the support, more than ``tolerance`` off: 1; nothing observed: ``miss_weight``;
-        - seen through (``z_o - z_h > tolerance``): 1;
-        - something in front (``z_o - z_h < -tolerance``): ``front_weight`` when the other pose
-          explains that depth (a feature this pose lacks), else 0 (an occlusion);
-        - agreement: ``min(((z_o - z_h) / scale)^2, 1)`` plus ``normal_weight x (1 - |n_h . n_o|)``;
-
-        and where it renders nothing, ``unexplained_weight`` when the other pose explains the observed
-        depth there. The lower cost is the better pose. Unlike the agreement score, which sums over
-        all rendered pixels, only the discriminating pixels count, and each by how close, in depth
-        and in orientation, it is to each pose (a feature a few millimetres high and its side walls).
-
-        Returns ``(cost A, cost B, discriminating pixels)``.
-        """
-        H, W = self.camera.shape
-        if len(self._touched) < H * W:  # each pixel marked once
-            self._touched = np.zeros(H * W, dtype=np.int64)
-        if self._pair_buf is None:
-            self._pair_buf = (np.zeros(H * W), np.zeros((H * W, 3)), np.zeros(H * W), np.zeros((H * W, 3)),
-                              np.zeros(H * W, dtype=np.bool_))
-        za, na, zb, nb, mark = self._pair_buf
-        c = self.camera
-        ca, cb, n = _pair_costs(points, normals, np.ascontiguousarray(TA, dtype=np.float64),
-                                np.ascontiguousarray(TB, dtype=np.float64), c.f, c.cx, c.cy, H, W, self.z,
-                                self.normals, self.background, za, na, zb, nb, mark, self._touched,
-                                float(footprint), float(tolerance), float(miss_weight), float(scale),
-                                float(normal_weight), float(front_weight), float(unexplained_weight), float(delta),
-                                float(min_cos))
-        return float(ca), float(cb), int(n)
 
     def icp(self, T, points, normals, *, distances, iterations: int = 10, kernel: float = 0.0,
             min_cos: float = 0.5, max_window: int = 4, prune: bool = True, tolerance=(1e-6, 1e-6)):
@@ -939,9 +800,6 @@ class CoarseToFineEstimator(Estimator):
         distances of the three stages, coarse to fine
     icp_kernel : float, m, Tukey kernel of the ICP residuals
     icp_iterations : int, least-squares steps per correspondence distance
-    pair_test : bool, step 6 (:meth:`_pair_step`): the winner against its best other contender on
-        the pixels where they differ; pair_within : float, relative agreement within which a
-        contender is compared; pair_delta : float, m, renders differing by more differ
     icp_tolerance : (rad, m), a distance's steps end at one turning the model by less than the first
         and moving its centre by less than the second
     icp_window : int, pixels, widest search window of the projective association
@@ -988,7 +846,6 @@ class CoarseToFineEstimator(Estimator):
                  icp_iterations: int = 10, nn_max_points: int = 3000, soft_agreement: bool = False,
                  normal_radius: float = 0.004, min_scene_points: int = 30, render_footprint: float = 0.0,
                  sensor_pixels: bool = False, polish_flips: bool = False, icp_tolerance=(1e-6, 1e-6),
-                 pair_test: bool = False, pair_within: float = 0.1, pair_delta: float = 0.002,
                  seed: int | None = 0):
         self.n_ppf = n_ppf
         self.ppf_step = ppf_step
@@ -1032,9 +889,6 @@ class CoarseToFineEstimator(Estimator):
         self.sensor_pixels = sensor_pixels
         self.polish_flips = polish_flips
         self.icp_tolerance = icp_tolerance
-        self.pair_test = pair_test
-        self.pair_within = pair_within
-        self.pair_delta = pair_delta
         self.seed = seed
 
     # ----------------------------------------------------------------- fit
@@ -1237,14 +1091,10 @@ class CoarseToFineEstimator(Estimator):
         n_flips = len(self.flips_)
         tries = list(range(n_flips)) + [n_flips + k for k in np.argsort(-alt_scores[n_flips:], kind="stable")
                                         [:int(self.n_turns)]]
-        pair = bool(self.pair_test)
-        contenders = [(best_score, best)]  # the polished poses step 6 may compare with the winner
         for k in tries:
             s, U = refine(alts[k], "icp")
-            # polished or not, compared with a polished incumbent; for step 6 every flip is polished
-            if self.polish_flips or s > best_score or (pair and k < n_flips):
+            if self.polish_flips or s > best_score:  # polished or not, compared with a polished incumbent
                 s, U = refine(U, "polish")
-                contenders.append((s, U))
                 if s > best_score:
                     best_score, best = s, U
         lap("flips")
@@ -1252,38 +1102,9 @@ class CoarseToFineEstimator(Estimator):
             raise EstimationError(f"no hypothesis shows {int(self.min_pixels)} pixels in the depth image")
         _, best = refine(best, "fine")
         lap("fine")
-        pair_info = None
-        if pair:
-            best, pair_info = self._pair_step(best, best_score, contenders, sc)
-            lap("pair")
         score, counts = self._agreement(view, best)
-        extras = {"n_hypotheses": len(hyps), "n_refined": len(refined), "agreement": counts, "timing": timing}
-        if pair_info is not None:
-            extras["pair"] = pair_info
-        return best, score / max(counts["rendered"], 1), extras
-
-    def _pair_step(self, best, best_score, contenders, sc):
-        """Step 6: the winner against the best other polished contender (a flip or turn of it, or the
-        incumbent it displaced) by the symmetric-pair test (:meth:`DepthView.pair_costs`).
-
-        The contender, if its agreement is within ``pair_within`` (relative) of the winner's and it is
-        not alike (``_distinct``), is refined by the last ICP stage too; the lower cost wins.
-        Returns ``(T, info)``: info holds both costs, the discriminating pixels and whether it switched.
-        """
-        others = [(s, U) for s, U in contenders if np.isfinite(s) and self._distinct(best, U)]
-        if not others:
-            return best, {"switched": False, "pixels": 0}
-        s, U = max(others, key=lambda c: c[0])
-        if s < best_score - float(self.pair_within) * abs(best_score):
-            return best, {"switched": False, "pixels": 0}
-        _, B = self._refine(U, "fine", sc)
-        ca, cb, n = sc.view.pair_costs(best, B, *self.render_model_, tolerance=self.depth_tolerance,
-                                       miss_weight=self.miss_weight, scale=0.0, normal_weight=0.0,
-                                       front_weight=1.0, unexplained_weight=1.0, delta=float(self.pair_delta),
-                                       min_cos=float(np.cos(np.radians(25.0))), footprint=float(self.render_footprint))
-        switched = cb < ca
-        return (B if switched else best), {"switched": bool(switched), "pixels": n, "cost": round(ca, 2),
-                                           "cost_other": round(cb, 2)}
+        return best, score / max(counts["rendered"], 1), {
+            "n_hypotheses": len(hyps), "n_refined": len(refined), "agreement": counts, "timing": timing}
 
     def _ppf_poses(self, scene_points, scene_normals, rng) -> list:
         """PPF pose clusters of each segment of the scene, most voted first within each segment.
