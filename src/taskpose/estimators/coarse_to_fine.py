@@ -213,7 +213,8 @@ def _image_normals(z, xyz, H, W, r, max_step):
             k = v * W + u
             if z[k] <= 0.0:
                 continue
-            # the differences as scalars (a small array per pixel would be allocated per pixel)
+            # the differences as scalars (a small array per pixel would be allocated per pixel); the
+            # x and y blocks are written out alike, as the other compiled loops inline their arithmetic
             gx0 = gx1 = gx2 = gy0 = gy1 = gy2 = 0.0
             okx = False
             oky = False
