@@ -4,10 +4,11 @@ The paper's limits (Table 1) are where its real cell's tasks always failed.
 Here each side of each axis fails by a mechanism of the cell's geometry (the
 finger landing on the part, the tips crashing onto the flange, the part pressed
 onto its block before the jaws open; ``taskpose.sim.program`` lists them), and
-the values below place those mechanisms so that at every Table 1 limit the
-task fails: a calibration of the cell's geometry, named as such. Inside the
-limits, where a side fails is what the physics gives (the README's limit
-table reports it as a fraction of the limit).
+the values below place those mechanisms so that the task fails at or inside
+each Table 1 limit: a calibration of the cell's geometry, named as such. Where
+the physics does not allow it (9 of the 48 limits), the README's limit table says
+which and why; inside the limits, where a side fails is what the physics gives
+(the table reports it as a fraction of the limit).
 
 Each entry says which side it sets. The slides cell keeps the default designs
 (``taskpose.parts.gripper``) and ``program.RELEASE_HEIGHT``, so its shipped data
