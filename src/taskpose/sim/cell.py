@@ -76,8 +76,8 @@ __all__ = ["MujocoCell", "CellOptions", "UR5Arm", "SlidesArm", "VERSION", "UR5_J
 VERSION = "2"
 #: The UR5 cell's own version: D415 camera and calibrated hand-eye, flange seated on its face,
 #: finger tips in contact for the whole attempt, the UR5's datasheet repeatability; (4) the marker
-#: detected in a window of the D415 image (``model.MARKER_ROI_UR5``); (5) its fingers, blocks and
-#: release heights calibrated to Table 1 (``taskpose.sim.calibration``), and the stop at the force
+#: detected in a window of the D415 image (``model.MARKER_ROI_UR5``); (5) its fingers and release
+#: heights calibrated to Table 1 (``taskpose.sim.calibration``), and the stop at the force
 #: limit (``CellOptions.stop_at_force_limit``: a failing stage's force is its peak up to the stop).
 UR5_CELL_VERSION = "5"
 
@@ -125,7 +125,7 @@ class CellOptions:
                  joint_profile="quintic", joint_jerk=UR5_JOINT_JERK, stop_at_force_limit=None,
                  force_noise=True, hand_eye="calibrated", calibration_views=15, calibration_seed=0,
                  parts_version=DEFAULT_PART_VERSION):
-        self.release_height = release_height  # None: the part's own (RELEASE_HEIGHT)
+        self.release_height = release_height  # None: the cell's own (program.RobotProgram)
         self.drop_height = drop_height
         self.start_jitter = np.asarray(start_jitter, dtype=np.float64)
         self.frames = int(frames)

@@ -114,7 +114,8 @@ class RobotProgram:
         self.finger = finger_spec(self.part, design)
         self.flanged = isinstance(self.spec, FlangedPart)
         self.T_effector_tcp = _trans(z=-tcp_offset(self.part, design=design))
-        self.release_height = release_height(self.part, physics.arm_name) or RELEASE_HEIGHT.get(self.part)
+        calibrated = release_height(self.part, physics.arm_name)
+        self.release_height = RELEASE_HEIGHT.get(self.part) if calibrated is None else calibrated
         self.T_world_target = _trans(*self.layout.target)
         self.install_goal = installed_offset(self.part) if self.flanged else np.eye(4)
         self.T_model_marker = T_model_marker
