@@ -71,6 +71,32 @@ def _digest(mesh):
                           + np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes()).hexdigest()
 
 
+def s2_lugs(name):
+    """Version 2's fixing lugs of ``name`` (the features in the flange's plane)."""
+    return [f for f in part_spec(name, 2).features if f.in_flange]
+
+
+def _top_features(name):
+    """Manifold of version 2's features that stand on the flange's top face."""
+    solids = [catalog._feature_solid(f) for f in part_spec(name, 2).features if not f.in_flange]
+    out = solids[0]
+    for x in solids[1:]:
+        out = out + x
+    return out
+
+
+def _bounds(solid):
+    """(2, 3) lower and upper corners of a manifold's bounding box."""
+    return np.asarray(solid.bounding_box(), dtype=np.float64).reshape(2, 3)
+
+
+def _mesh_of(solid):
+    import trimesh
+
+    m = solid.to_mesh()
+    return trimesh.Trimesh(np.asarray(m.vert_properties)[:, :3], np.asarray(m.tri_verts), process=False)
+
+
 # --- version 1 unchanged, API -------------------------------------------------------------------------
 
 @pytest.mark.parametrize("name", PART_NAMES)
@@ -125,7 +151,11 @@ def test_version_2_mesh_is_a_sound_solid_containing_version_1(name):
     assert m2.volume > m1.volume
     removed = (from_trimesh(m1) - from_trimesh(m2)).volume()
     assert removed < 1e-9  # m^3: < 1 mm^3, the union's 0.1 mm overlap slivers at most
-    assert np.allclose(m2.bounds, m1.bounds, atol=1e-9)  # inside version 1's bounding box
+    # inside version 1's bounding box but for the fixing lugs, which reach beyond the outline
+    lugs = [_bounds(catalog._feature_solid(f)) for f in s2_lugs(name)]
+    lo = np.min([m1.bounds[0]] + [b[0] for b in lugs], axis=0)
+    hi = np.max([m1.bounds[1]] + [b[1] for b in lugs], axis=0)
+    assert np.allclose(m2.bounds, [lo, hi], atol=1e-9)
     s = part_spec(name, 2)
     assert np.isclose(m2.bounds[0, 2], s.lowest, atol=1e-9)  # still rests on the spigot's end
 
@@ -226,7 +256,7 @@ def test_features_clear_the_fingers_pads_and_housing(name):
 @pytest.mark.parametrize("name", FLANGED)
 def test_features_on_the_flange_top_below_the_boss_top_off_the_holes(name):
     s = part_spec(name, 2)
-    fm = feature_mesh(name)
+    fm = _mesh_of(_top_features(name))
     assert fm.bounds[0, 2] >= s.flange_top - catalog._SINK - 1e-9  # nothing under the flange's top face
     assert fm.bounds[1, 2] <= s.top - 0.002 + 1e-6  # 2 mm under the boss top (the marker); housing 12 mm above
     F = from_trimesh(fm)
@@ -247,13 +277,50 @@ def test_features_keep_away_from_the_fixtures(name):
     """The block (installed part) and the start stand (part on its rails, slid +-10 mm) are below the
     flange, the features above it: at least the flange's thickness apart."""
     s = part_spec(name, 2)
-    F = from_trimesh(feature_mesh(name))
+    F = _top_features(name)
     T_target_model = installed_offset(name)
     for pieces, slides in ((motor_block(name), (0.0,)), (start_stand(name), (-0.01, 0.0, 0.01))):
         for p in pieces:
             for dx in slides:  # fixture vertices in the model frame
                 v = p.vertices - T_target_model[:3, 3] - [dx, 0.0, 0.0]
                 assert F.min_gap(Manifold.hull_points(v), 0.05) >= s.flange_t - catalog._SINK - 1e-6
+
+
+@pytest.mark.parametrize("name", FLANGED)
+def test_fixing_lugs_in_the_flange_plane_beyond_the_outline_clear_of_holes_and_rails(name):
+    """The lugs run through the flange's thickness (their underside seats with the flange's), reach
+    at least 5 mm beyond its outline (a feature seen from below), keep 2 mm off the holes and the
+    block's pin and bore, and 1 mm off the start stand's rails with the part slid +-10 mm."""
+    s = part_spec(name, 2)
+    lugs = s2_lugs(name)
+    assert lugs
+    z0, z1 = s.bottom - 0.01, s.flange_top + 0.01  # the flange's outline as a prism
+    if s.flange == "disc":
+        outline = Manifold.cylinder(z1 - z0, 0.5 * s.flange_size[0], 0.5 * s.flange_size[0], 256).translate((0, 0, z0))
+    else:
+        outline = catalog._rounded_rect(*s.flange_size, s.corner_r, z0, z1)
+    T_target_model = installed_offset(name)
+    for lug in lugs:
+        L = catalog._feature_solid(lug)
+        lo, hi = _bounds(L)
+        assert np.isclose(lo[2], s.bottom, atol=1e-9) and np.isclose(hi[2], s.flange_top, atol=1e-9)
+        beyond = L - outline
+        assert beyond.volume() > 0.0
+        ext = np.ptp(_bounds(beyond), axis=0)
+        assert ext[:2].min() >= 0.005 - 1e-9, (name, lug.name, ext)
+        for x, y, r in [(s.pin_x, 0.0, s.hole_r + s.hole_chamfer), (-s.pin_x, 0.0, s.hole_r + 0.001),
+                        *s.bolt_holes]:
+            column = Manifold.cylinder(0.2, r + 0.002, r + 0.002, 64).translate((x, y, -0.1))
+            assert (L ^ column).volume() == 0.0, (name, lug.name, x, y)
+        for pieces, slides, need in ((motor_block(name), (0.0,), None), (start_stand(name), (-0.01, 0.0, 0.01), 0.001)):
+            for p in pieces:
+                for dx in slides:
+                    v = p.vertices - T_target_model[:3, 3] - [dx, 0.0, 0.0]
+                    gap = L.min_gap(Manifold.hull_points(v), 0.05)
+                    if need is not None:
+                        assert gap >= need, (name, lug.name, p.role, dx, gap)
+                    elif p.role in ("pin", "bore"):
+                        assert gap >= 0.002, (name, lug.name, p.role, gap)
 
 
 # --- seen in depth, told apart by the verification ---------------------------------------------------------
@@ -313,6 +380,30 @@ def test_version_2_features_visible_in_depth(name):
                     assert changed >= N_PIXELS, (name, version, view, label, changed)
                 elif label == "half turn about z":
                     assert changed < N_PIXELS / 3, (name, version, view, label, changed)
+
+
+@pytest.mark.parametrize("name", FLANGED)
+def test_upside_down_half_turn_visible_in_depth(name):
+    """A part lying upside down (on its boss top) shows its flange's underside: the fixing lugs make
+    its half turn about the part's axis differ over at least ``N_PIXELS`` pixels, where without them
+    (the features on the flange's top face hidden under it) the underside is nearly symmetric."""
+    camera = D415_848x480()
+    s = part_spec(name, 2)
+    down = rotation_about([1, 0, 0], np.pi, np.zeros(3))
+    down[2, 3] = s.top  # resting on the boss top
+    F = rotation_about([0, 0, 1], np.pi, np.zeros(3))
+    without = replace(s, features=tuple(f for f in s.features if not f.in_flange))
+    solid = catalog._flanged_solid(without)
+    for f in without.features:
+        solid = solid + catalog._feature_solid(f)
+    for view in VIEWS:
+        T_ws = _view(*view)
+        changed = {}
+        for label, mesh in (("with lugs", part_mesh(name, 2)), ("without", _mesh_of(solid))):
+            depth = _render(mesh, down, T_ws, camera).depth
+            changed[label] = int((np.abs(_render(mesh, down @ F, T_ws, camera).depth - depth) > 3e-3).sum())
+        assert changed["with lugs"] >= N_PIXELS, (name, view, changed)
+        assert changed["with lugs"] > 1.5 * changed["without"], (name, view, changed)
 
 
 #: The shared verification's support (explained model keypoints, ``estimators.verify.support``) at the

@@ -36,12 +36,17 @@ sensor sees which way round the part is (:data:`FEATURES_V2`, :func:`feature_mes
 the faceplate stays the Cranfield faceplate). Everything the cells' mechanics depend on is
 version 1's: the flange with its underside, the spigot, the locating and bolt
 holes, the boss with the faces the pads grip, the pads' height. The features
-stand on the flange's top face (never under it), at least 2 mm below the boss
+but the fixing lugs stand on the flange's top face (never under it), at least 2 mm below the boss
 top (so the marker on it and the gripper housing 12 mm above it are unaffected), off the
 holes (bolt heads keep 2 mm), and out of the space the fingers and pads sweep
 on the approach from above, while closing and opening, and over the tasks'
 whole grasp sampling range (``tests/test_parts_v2.py`` checks it with the
-finger geometry of :mod:`taskpose.parts.gripper`). What each imitates:
+finger geometry of :mod:`taskpose.parts.gripper`). The *fixing lugs* lie in the
+flange's plane, through its thickness, and reach 12-13 mm beyond its outline with an
+M5 clearance hole, as the cast lugs real end shields and frames are bolted by: the
+features on the top face are hidden when a part lies upside down, and the lugs are
+what then tells its half turn apart (on the rails and the block they keep clear of
+the rails and seat with the flange's underside). What each imitates:
 
 - motor cap 1, the drive-end shield (bearing end cap) of a small cast IEC motor:
   on the +y side a *regreasing boss* cast onto the bearing housing (a web 12 mm
@@ -52,8 +57,9 @@ finger geometry of :mod:`taskpose.parts.gripper`). What each imitates:
   end shields, here on the grease side only); on the -y side, off centre at
   x = -13 mm, the *grease relief (outlet) boss* of the same bearing (diameter
   18 mm, 14 mm high, a hexagonal plug on top, 18 mm in all): real end shields have
-  the grease inlet and outlet on opposite sides of the bearing. The two sides
-  nearly balance about the closing axis x: the centre of mass moves 0.35 mm in y
+  the grease inlet and outlet on opposite sides of the bearing; two *fixing lugs*
+  (20 x 14 mm, 12 mm beyond the flange) at x = 8-28 mm on either side. The two sides
+  nearly balance about the closing axis x: the centre of mass moves 0.33 mm in y
   (about 1 mN m of gravity torque against the swivel domes' 50 mN m).
 - motor frame, the stator frame end of a cast-iron IEC motor: on the +y side a
   *terminal box* (44 x 23 mm, 22 mm high) with its lid (48 x 27 x 3 mm,
@@ -61,7 +67,8 @@ finger geometry of :mod:`taskpose.parts.gripper`). What each imitates:
   *cable gland* in the box's +x wall (a hexagon 19 mm across corners, a 15 mm dome
   nut and the 8 mm cable stub, 23 mm out of the wall along +x, its axis 11 mm above
   the flange); on the -y side, off centre at x = -15 mm, a cast *lifting lug*
-  (12 mm wide, 8 mm thick, 22 mm high, a 6 mm eye along y). Version 1's
+  (12 mm wide, 8 mm thick, 22 mm high, a 6 mm eye along y); on the -y side too, at
+  x = -45 to -25 mm, a *fixing lug* 12 mm beyond the flange. Version 1's
   stiffening ribs stay (the +y one inside the terminal box).
 - motor cap 2, the non-drive end shield of a servo motor (round, anodised): on the
   +y side the *connector housing* of the power and feedback connectors, as on
@@ -69,12 +76,13 @@ finger geometry of :mod:`taskpose.parts.gripper`). What each imitates:
   connector sockets of 13 and 11 mm diameter on top, 22 and 20 mm in all); on the
   -y side, off centre at x = -8 mm, a *condensate drain / breather plug boss* at
   the shield's lowest point as mounted (IEC 60034-5 drain holes; diameter 14 mm,
-  10 mm high, a hexagonal plug on top, 14 mm in all). No turn about the axis is
+  10 mm high, a hexagonal plug on top, 14 mm in all); a *fixing lug* on the rim at
+  -y (x = -12 to 8 mm, 12 mm beyond the rim). No turn about the axis is
   left (version 1's bolt circle made the cap nearly round for the estimators:
   30 and 60 degree confusions), and no half turn.
 
-Version 2 is heavier (cap 1 +10 %, frame +12 %, cap 2 +8 %; the features are
-solid) and its centre of mass moves towards +y (frame 3.5 mm, cap 2 1.8 mm), held
+Version 2 is heavier (cap 1 +13 %, frame +13 %, cap 2 +9 %; the features are
+solid) and its centre of mass moves towards +y (frame 2.8 mm, cap 2 0.8 mm), held
 by the flat pads' friction; the cells' inertias follow from :func:`part_mesh`.
 
 All dimensions are metres; :func:`export_ply` writes millimetres (BOP units).
@@ -136,13 +144,17 @@ class Feature:
     """A one-sided feature of a version-2 part: the union of ``add`` minus the union of ``cut``.
 
     ``cut`` removes material of the feature only (a lug's eye), never of the part.
-    ``imitates`` names the real feature it is modelled on.
+    ``imitates`` names the real feature it is modelled on. ``in_flange``: the feature lies in the
+    flange's plane (a fixing lug), through its thickness and beyond its outline, so that it is seen
+    from below too; its underside is part of the flange's seating face. Every other feature stands
+    on the flange's top face.
     """
 
     name: str
     imitates: str
     add: tuple
     cut: tuple = ()
+    in_flange: bool = False
 
 
 @dataclass(frozen=True)
@@ -285,6 +297,16 @@ def _rib(angle_deg, r0, r1, thickness, z0, z1) -> Primitive:
 _SINK = 1e-4
 
 
+def _fixing_lug(s: FlangedPart, name, imitates, x0, x1, y0, y1, hole_xy) -> Feature:
+    """A fixing lug in the flange's plane: a box through the flange's thickness from (x0, y0) to
+    (x1, y1), with an M5 clearance hole (5.5 mm) at ``hole_xy`` beyond the outline."""
+    r = 0.00275
+    return Feature(name, imitates,
+                   add=(_box(x0, x1, y0, y1, s.bottom, s.flange_top),),
+                   cut=(_zcyl(hole_xy[0], hole_xy[1], r, s.bottom - 1e-3, s.flange_top + 1e-3),),
+                   in_flange=True)
+
+
 def _features_v2(name: str) -> tuple:
     """The one-sided features of ``name``'s version 2 (module docstring), from version 1's flange top."""
     s = _SPECS[name]
@@ -308,6 +330,11 @@ def _features_v2(name: str) -> tuple:
                     "grease outlet (relief plug) boss of the same bearing, on the opposite side",
                     add=(_zcyl(-0.013, -0.029, 0.009, b, ft + 0.014),
                          _zcyl(-0.013, -0.029, 0.0060, ft + 0.0139, ft + 0.018, segments=6))),
+            # one lug on each side at +x: the pair balances about the swivel axis x, and no turn
+            # maps it onto itself (a half turn about z puts it at -x)
+            *(_fixing_lug(s, f"fixing_lug_{side}", "cast fixing lug of a flange-mounted end shield, with "
+                          "its bolt hole", 0.008, 0.028, *sorted((sy * 0.038, sy * 0.052)), (0.018, sy * 0.046))
+              for side, sy in (("plus_y", 1.0), ("minus_y", -1.0))),
         )
     if name == "motor_frame":
         zc = ft + 0.011  # the gland's axis, mid height of the terminal box
@@ -326,6 +353,8 @@ def _features_v2(name: str) -> tuple:
                     add=(_box(-0.021, -0.009, -0.046, -0.038, b, ft + 0.016),
                          Primitive("cylinder", (-0.015, -0.042, ft + 0.016), (0.006, 0.008), "y")),
                     cut=(Primitive("cylinder", (-0.015, -0.042, ft + 0.016), (0.003, 0.010), "y"),)),
+            _fixing_lug(s, "fixing_lug", "cast fixing foot lug of a frame, with its bolt hole, on the side "
+                        "opposite the terminal box", -0.045, -0.025, -0.064, -0.050, (-0.035, -0.0585)),
         )
     if name == "motor_cap_2":
         return (
@@ -338,6 +367,8 @@ def _features_v2(name: str) -> tuple:
                     "condensate drain / breather plug boss at the end shield's lowest point (IEC 60034-5)",
                     add=(_zcyl(-0.008, -0.036, 0.007, b, ft + 0.010),
                          _zcyl(-0.008, -0.036, 0.0050, ft + 0.0099, ft + 0.014, segments=6))),
+            _fixing_lug(s, "fixing_lug", "fixing lug on the rim of the end shield, with its bolt hole",
+                        -0.012, 0.008, -0.072, -0.057, (-0.002, -0.0655)),
         )
     return ()
 
