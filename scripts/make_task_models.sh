@@ -14,7 +14,10 @@ set -euo pipefail
 N=${1:-3300}
 shift || true
 TASKS=${*:-task1 task2 task3 task4}
-OUT=src/taskpose/data/models
+# OUT: where the models go (a build folder first, so that no commit ships a mix of cells);
+# VAL: the validations' working folders (their attempt logs resume).
+OUT=${OUT:-src/taskpose/data/models}
+VAL=${VAL:-build/validation}
 BIN=${BIN:-.venv/bin}
 SETUP=${SETUP:-sim-ur5}
 # The off-axis points' seed: one that no choice of model form saw (the forms were chosen on
@@ -27,14 +30,14 @@ for task in $TASKS; do
   "$BIN/taskpose" fit "$OUT/${task}_samples.csv" --task "$task" -o "$OUT/${task}.npz"
   "$BIN/taskpose" fit "$OUT/${task}_samples.csv" --task "$task" --estimator boundary -o "$OUT/${task}_boundary.npz"
   "$BIN/taskpose" validate --task "$task" --model "$OUT/${task}.npz" --measures controlled --trials 30 --setup "$SETUP" \
-    -o "build/validation/$task"
-  cp "build/validation/$task/validation.csv" "$OUT/${task}_validation.csv"
-  cp "build/validation/$task/validation.png" "$OUT/${task}_validation.png"
+    -o "$VAL/$task"
+  cp "$VAL/$task/validation.csv" "$OUT/${task}_validation.csv"
+  cp "$VAL/$task/validation.png" "$OUT/${task}_validation.png"
   "$BIN/taskpose" validate --task "$task" --model "$OUT/${task}.npz" --measures offaxis --seed "$OFFAXIS_SEED" --setup "$SETUP" \
-    -o "build/validation/$task"
-  cp "build/validation/$task/offaxis.csv" "$OUT/${task}_offaxis.csv"
-  cp "build/validation/$task/offaxis.png" "$OUT/${task}_offaxis.png"
+    -o "$VAL/$task"
+  cp "$VAL/$task/offaxis.csv" "$OUT/${task}_offaxis.csv"
+  cp "$VAL/$task/offaxis.png" "$OUT/${task}_offaxis.png"
   "$BIN/taskpose" validate --task "$task" --model "$OUT/${task}_boundary.npz" --measures offaxis \
-    --seed "$OFFAXIS_SEED" --setup "$SETUP" -o "build/validation/$task"
-  cp "build/validation/$task/offaxis.png" "$OUT/${task}_boundary_offaxis.png"
+    --seed "$OFFAXIS_SEED" --setup "$SETUP" -o "$VAL/$task"
+  cp "$VAL/$task/offaxis.png" "$OUT/${task}_boundary_offaxis.png"
 done

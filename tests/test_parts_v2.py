@@ -288,7 +288,8 @@ def test_features_keep_away_from_the_fixtures(name):
 
 @pytest.mark.parametrize("name", FLANGED)
 def test_fixing_lugs_in_the_flange_plane_beyond_the_outline_clear_of_holes_and_rails(name):
-    """The lugs run through the flange's thickness (their underside seats with the flange's), reach
+    """The lugs are flush with the flange's top face, their underside above its seating face (off
+    the block: no contact of the installation changes up to a tilt beyond Table 1's limits), reach
     at least 5 mm beyond its outline (a feature seen from below), keep 2 mm off the holes and the
     block's pin and bore, and 1 mm off the start stand's rails with the part slid +-10 mm."""
     s = part_spec(name, 2)
@@ -303,11 +304,19 @@ def test_fixing_lugs_in_the_flange_plane_beyond_the_outline_clear_of_holes_and_r
     for lug in lugs:
         L = catalog._feature_solid(lug)
         lo, hi = _bounds(L)
-        assert np.isclose(lo[2], s.bottom, atol=1e-9) and np.isclose(hi[2], s.flange_top, atol=1e-9)
+        assert np.isclose(hi[2], s.flange_top, atol=1e-9) and lo[2] >= s.bottom + 0.002
         beyond = L - outline
         assert beyond.volume() > 0.0
         ext = np.ptp(_bounds(beyond), axis=0)
         assert ext[:2].min() >= 0.005 - 1e-9, (name, lug.name, ext)
+        # tilted by the task's largest tilt (Table 1's rx and ry at once), in any direction, the
+        # flange's lowest edge stays lower than the lug's underside: the flange meets the block first
+        tilt = np.hypot(*np.abs(np.asarray(load_task(TASK[name]).limits)[3:5]).max(axis=1))
+        u = np.column_stack([np.cos(a := np.linspace(0.0, 2 * np.pi, 721)), np.sin(a)])
+        lug_xy = np.array([[x, y] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])])
+        outline_xy = np.asarray(outline.to_mesh().vert_properties)[:, :2]
+        beyond_edge = (lug_xy @ u.T).max(0) - (outline_xy @ u.T).max(0)
+        assert beyond_edge.max() * np.sin(tilt) < lo[2] - s.bottom, (name, lug.name, beyond_edge.max(), tilt)
         for x, y, r in [(s.pin_x, 0.0, s.hole_r + s.hole_chamfer), (-s.pin_x, 0.0, s.hole_r + 0.001),
                         *s.bolt_holes]:
             column = Manifold.cylinder(0.2, r + 0.002, r + 0.002, 64).translate((x, y, -0.1))

@@ -42,11 +42,11 @@ holes (bolt heads keep 2 mm), and out of the space the fingers and pads sweep
 on the approach from above, while closing and opening, and over the tasks'
 whole grasp sampling range (``tests/test_parts_v2.py`` checks it with the
 finger geometry of :mod:`taskpose.parts.gripper`). The *fixing lugs* lie in the
-flange's plane, through its thickness, and reach 12-13 mm beyond its outline with an
-M5 clearance hole, as the cast lugs real end shields and frames are bolted by: the
-features on the top face are hidden when a part lies upside down, and the lugs are
-what then tells its half turn apart (on the rails and the block they keep clear of
-the rails and seat with the flange's underside). What each imitates:
+flange's plane, flush with its top face and 3 mm thinner than the flange, and reach
+12-13 mm beyond its outline with an M5 clearance hole, as the cast lugs real end
+shields and frames are bolted by: the features on the top face are hidden when a
+part lies upside down, and the lugs are what then tells its half turn apart. They
+touch neither the start stand's rails nor the block (below 13 degrees of tilt). What each imitates:
 
 - motor cap 1, the drive-end shield (bearing end cap) of a small cast IEC motor:
   on the +y side a *regreasing boss* cast onto the bearing housing (a web 12 mm
@@ -145,9 +145,9 @@ class Feature:
 
     ``cut`` removes material of the feature only (a lug's eye), never of the part.
     ``imitates`` names the real feature it is modelled on. ``in_flange``: the feature lies in the
-    flange's plane (a fixing lug), through its thickness and beyond its outline, so that it is seen
-    from below too; its underside is part of the flange's seating face. Every other feature stands
-    on the flange's top face.
+    flange's plane (a fixing lug), flush with its top face and beyond its outline, so that it is
+    seen from below too; its underside stays above the flange's seating face. Every other feature
+    stands on the flange's top face.
     """
 
     name: str
@@ -297,12 +297,20 @@ def _rib(angle_deg, r0, r1, thickness, z0, z1) -> Primitive:
 _SINK = 1e-4
 
 
+# A fixing lug is this much thinner than its flange, flush with the top face: reaching 12-13 mm
+# beyond the flange's edge, it stays above the plane of that edge up to a tilt of 13 degrees (Table
+# 1's largest, rx and ry at once, is 6.3), so the flange meets the block first and the lugs change
+# no contact of the installation.
+_LUG_RELIEF = 0.003
+
+
 def _fixing_lug(s: FlangedPart, name, imitates, x0, x1, y0, y1, hole_xy) -> Feature:
-    """A fixing lug in the flange's plane: a box through the flange's thickness from (x0, y0) to
-    (x1, y1), with an M5 clearance hole (5.5 mm) at ``hole_xy`` beyond the outline."""
+    """A fixing lug in the flange's plane: a box from (x0, y0) to (x1, y1), from the flange's top face
+    down to ``_LUG_RELIEF`` above its underside, with an M5 clearance hole (5.5 mm) at ``hole_xy``
+    beyond the outline."""
     r = 0.00275
     return Feature(name, imitates,
-                   add=(_box(x0, x1, y0, y1, s.bottom, s.flange_top),),
+                   add=(_box(x0, x1, y0, y1, s.bottom + _LUG_RELIEF, s.flange_top),),
                    cut=(_zcyl(hole_xy[0], hole_xy[1], r, s.bottom - 1e-3, s.flange_top + 1e-3),),
                    in_flange=True)
 

@@ -78,8 +78,9 @@ VERSION = "2"
 #: finger tips in contact for the whole attempt, the UR5's datasheet repeatability; (4) the marker
 #: detected in a window of the D415 image (``model.MARKER_ROI_UR5``); (5) its fingers and release
 #: heights calibrated to Table 1 (``taskpose.sim.calibration``), and the stop at the force
-#: limit (``CellOptions.stop_at_force_limit``: a failing stage's force is its peak up to the stop).
-UR5_CELL_VERSION = "5"
+#: limit (``CellOptions.stop_at_force_limit``: a failing stage's force is its peak up to the stop);
+#: (6) version 2's parts with their fixing lugs (``taskpose.parts.catalog``).
+UR5_CELL_VERSION = "6"
 
 
 def _trans(x=0.0, y=0.0, z=0.0):
