@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import sys
 
+from ..setups.registry import DEFAULT_SETUP
 from ._common import add_executor_args, executor_from_args
 
 
@@ -16,8 +17,9 @@ def add_execution_args(parser, *, flag: str = "--trials") -> None:
     g.add_argument("--outside", type=int, default=None, metavar="N",
                    help="execute at most N estimates beyond the sampling limits per task (a seeded random choice; "
                         "the others are assumed to fail and marked so); default: all")
-    g.add_argument("--setup", default="sim", metavar="KIND",
-                   help="sim (the MuJoCo cells, default), scripted (no physics) or module:factory for a real cell")
+    g.add_argument("--setup", default=DEFAULT_SETUP, metavar="KIND",
+                   help=f"{DEFAULT_SETUP} (the UR5 cells, default), sim (the slides cells of the earlier data), scripted "
+                        "(no physics), or module:factory for a real cell")
     g.add_argument("--setup-options", default=None, metavar="JSON",
                    help="keyword arguments of the setup factory, as a JSON object")
     g.add_argument("--execute-seed", type=int, default=0, metavar="S", help="seed of the attempts (default 0)")

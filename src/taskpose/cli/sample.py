@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import sys
 
+from ..setups.registry import DEFAULT_SETUP
 from ._common import add_executor_args, executor_from_args
 
 
@@ -31,8 +32,9 @@ def register(subparsers) -> None:
     a.add_argument("--explore", type=float, default=None, metavar="SHARE",
                    help=f"share of each batch drawn from the centred design (default {_ACTIVE['explore']:g})")
     p.add_argument("--resume", action="store_true", help="continue an existing log of the same task and seed")
-    p.add_argument("--setup", default="sim", metavar="KIND",
-                   help="sim (MuJoCo, default), scripted (no physics), or module:factory for a real cell")
+    p.add_argument("--setup", default=DEFAULT_SETUP, metavar="KIND",
+                   help=f"{DEFAULT_SETUP} (the UR5 cells, default), sim (the slides cells of the earlier data), scripted "
+                        "(no physics), or module:factory for a real cell")
     add_executor_args(p)
     p.set_defaults(func=run)
 

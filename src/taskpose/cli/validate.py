@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import sys
 
+from ..setups.registry import DEFAULT_SETUP
 from ._common import add_executor_args, executor_from_args
 
 MEASURES = ("controlled", "offaxis")
@@ -40,8 +41,9 @@ def register(subparsers) -> None:
                    help="offaxis: an execution folder of `taskpose execute` (or its executed.csv); its estimates "
                         "inside the limits are held-out points too; repeatable")
     p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
-    p.add_argument("--setup", default="sim", metavar="KIND",
-                   help="sim (MuJoCo, default), scripted (no physics), or module:factory for a real cell")
+    p.add_argument("--setup", default=DEFAULT_SETUP, metavar="KIND",
+                   help=f"{DEFAULT_SETUP} (the UR5 cells, default), sim (the slides cells of the earlier data), scripted "
+                        "(no physics), or module:factory for a real cell")
     p.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder")
     add_executor_args(p)
     p.set_defaults(func=run)

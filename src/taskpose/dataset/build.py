@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..parts.catalog import DEFAULT_PART_VERSION
 from ..errors import InputError
 from ..files import append_durably, atomic_write, sha256_file
 from ..inputs import decode_text, parse_json, read_json, read_npz
@@ -80,7 +81,7 @@ class BuildConfig:
     model_voxel: float = 1e-3
     rgb_ext: str = ".jpg"
     noise: dict = field(default_factory=lambda: asdict(StereoNoise()))
-    parts_version: int = 1
+    parts_version: int = DEFAULT_PART_VERSION
 
     def content_key(self) -> dict:
         """The fields that must match to resume (images_per_setting may grow)."""
@@ -426,7 +427,7 @@ def build_dataset(out, *, images_per_setting: int = 50, seed: int = 0, workers: 
     dict : the content of ``dataset_info.json``
     """
     from ..parts import PART_NAMES
-    from ..parts.catalog import DEFAULT_PART_VERSION, _check_version
+    from ..parts.catalog import _check_version
 
     t0 = time.time()
     out = Path(out)

@@ -48,6 +48,7 @@ from ..files import exclusive_lock, sha256_file
 from ..parallel import progress_bar
 from ..sampling.plan import AttemptPlan, describe_option, log_cell, open_attempt_log
 from ..sampling.runner import Job
+from ..setups.registry import DEFAULT_SETUP
 from ..tasks import AXES
 from . import metrics
 
@@ -267,7 +268,7 @@ def _teach_all(tasks: dict, setup: str, options: tuple, seed: int, setups) -> di
 
 
 def execute(dataset, results, out, *, trials: int = 10, seed: int = 0, outside: int | None = None,
-            setup: str = "sim", setup_options=None, executor=None, workers: int | None = 1,
+            setup: str = DEFAULT_SETUP, setup_options=None, executor=None, workers: int | None = 1,
             progress: bool = True) -> ExecutionResult:
     """Run every estimate's θ̂ ``trials`` times in its task's cell; write the log and ``executed.csv``.
 
@@ -280,7 +281,7 @@ def execute(dataset, results, out, *, trials: int = 10, seed: int = 0, outside: 
     trials : int, valid attempts per estimate (K)
     seed : int, run seed; each row's attempts use ``item_rng(row seed, trial)``
     outside : int or None, cap on rows beyond the limits executed per task (see ``plan_execution``)
-    setup : a setup name ("sim", "scripted", a plugin's) or "package.module:factory" (a real cell;
+    setup : a setup name ("sim-ur5", the default; "sim", "scripted", a plugin's) or "package.module:factory" (a real cell;
         ``taskpose.setups.make_setup``)
     setup_options : dict of keyword arguments of the setup factory
     executor / workers : where attempts run (``taskpose.parallel``)

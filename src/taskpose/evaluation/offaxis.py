@@ -60,6 +60,7 @@ from ..formats import check_format, format_header, read_header
 from ..inputs import decode_text
 from ..parallel import progress_bar
 from ..sampling.plan import AttemptPlan, describe_option, log_cell, open_attempt_log
+from ..setups.registry import DEFAULT_SETUP
 from ..stats import BIN_MIN_POINTS, GOAL_BIN_GAP
 from ..tasks import AXES, Task, load_task
 
@@ -258,7 +259,7 @@ def _log_line(job: int, p: OffAxisPoint, trial: int, a) -> str:
 
 # ---------------------------------------------------------------------------------------------- the run
 def run_offaxis(task, model, out, *, points: int = DEFAULT_POINTS, trials: int = DEFAULT_TRIALS, seed: int = 0,
-                setup: str = "sim", setup_options=None, executed=None, executor=None, workers: int | None = 1,
+                setup: str = DEFAULT_SETUP, setup_options=None, executed=None, executor=None, workers: int | None = 1,
                 progress: bool = True, figure: bool = True) -> OffAxisResult:
     """Run the held-out off-axis points against ``model``; write the log, the points, the measures, the figure.
 
@@ -271,7 +272,8 @@ def run_offaxis(task, model, out, *, points: int = DEFAULT_POINTS, trials: int =
     trials : int, valid attempts per point
     seed : int, run seed (points' seeds are hashes of it; the canonical grasp is taught with it,
         as the controlled experiments do)
-    setup, setup_options : the cell ("sim", "scripted", "module:factory"), as ``collect_samples``
+    setup, setup_options : the cell ("sim-ur5", the default; "sim", "scripted", "module:factory"), as
+        ``collect_samples``
     executed : None, or a path / list of paths of ``taskpose execute`` outputs (``executed.csv`` or
         its folder): their θ̂ inside the limits are held-out points too
     executor / workers : where attempts run

@@ -23,13 +23,14 @@ the lever pivot hole, two round-peg holes and four square-peg holes.
 
 Versions
 --------
-``version=1`` (:data:`DEFAULT_PART_VERSION`, the geometry the shipped cells,
-dataset and task models were made with) is the parts as above: apart from the
+``version=1`` (the geometry of the slides cell and of the data shipped before the UR5
+cells) is the parts as above: apart from the
 locating holes (the clearance twin at -x is 1 mm wider than the reamed hole at
 +x) they are symmetric under a half turn about z, and motor cap 2 nearly so under
 any turn about z, which no depth image of a D415-class sensor tells apart.
 
-``version=2`` (optional, not yet the default) adds to motor cap 1, the motor
+``version=2`` (:data:`DEFAULT_PART_VERSION`: the geometry of the UR5 cells, the dataset
+and the shipped task models) adds to motor cap 1, the motor
 frame and motor cap 2 the one-sided features that their real counterparts
 carry, each at least 5 mm in every direction and 12-25 mm high, so that a depth
 sensor sees which way round the part is (:data:`FEATURES_V2`, :func:`feature_mesh`;
@@ -115,8 +116,8 @@ _COLORS = {
 
 _DENSITY = {"motor_cap_1": 2700.0, "motor_frame": 2700.0, "motor_cap_2": 2700.0, "faceplate": 700.0}
 
-#: The parts version the cells, the dataset and the task models use (module docstring, Versions).
-DEFAULT_PART_VERSION = 1
+#: The parts version the UR5 cells, the dataset and the task models use (module docstring, Versions).
+DEFAULT_PART_VERSION = 2
 #: The versions :func:`part_spec` and :func:`part_mesh` know.
 PART_VERSIONS = (1, 2)
 

@@ -21,7 +21,7 @@ import numpy as np
 from ..errors import InputError
 from ..parallel import item_rng, make_executor, progress_bar
 from ..setups.protocol import Setup
-from ..setups.registry import make_setup
+from ..setups.registry import DEFAULT_SETUP, make_setup
 from ..tasks import Task, load_task
 from .active import ActiveDesign, ActiveSampler
 from .log import SampleLog, open_log, run_metadata
@@ -167,7 +167,7 @@ def design_theta(limits, seed: int, index: int, design: str):
 _DESIGN_STREAM = 1
 
 
-def collect_samples(task, n: int, out, *, seed: int = 0, setup: str = "sim", setup_options=None,
+def collect_samples(task, n: int, out, *, seed: int = 0, setup: str = DEFAULT_SETUP, setup_options=None,
                     design: str = "centred", active=None, resume: bool = False, executor=None,
                     workers: int | None = 1, progress: bool = True) -> SampleLog:
     """Algorithm 1 until ``n`` valid samples are in the log ``out``.
@@ -178,7 +178,8 @@ def collect_samples(task, n: int, out, *, seed: int = 0, setup: str = "sim", set
     n : int, valid samples wanted (invalid attempts are logged but not counted)
     out : path of the sample log
     seed : int, run seed; attempt k uses ``item_rng(seed, k)``
-    setup : a setup name ("sim", "scripted", a plugin's) or "module:factory" (``taskpose.setups.make_setup``)
+    setup : a setup name ("sim-ur5", the default; "sim", "scripted", a plugin's) or "module:factory"
+        (``taskpose.setups.make_setup``)
     setup_options : dict of keyword arguments for the setup factory (must be picklable with workers)
     design : SampleRandomDisplacement's design, "centred" (half uniform in the limits, half a
         normal around the canonical grasp), "uniform" (see ``sample_displacement``) or "active"

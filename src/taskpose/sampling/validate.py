@@ -21,6 +21,7 @@ from ..parallel import make_executor
 from ..stats import clopper_pearson, goal_verdict
 from ..tasks import AXES, Task, load_task
 from .log import run_metadata, write_log
+from ..setups.registry import DEFAULT_SETUP
 from .runner import Job, SetupCache, options_key, run_jobs, teach
 from .validation_file import write_validation_csv
 
@@ -83,7 +84,7 @@ def _summary(rows) -> dict:
     return out
 
 
-def validate(task, model, *, trials: int = 10, points: int = 9, seed: int = 0, setup: str = "sim",
+def validate(task, model, *, trials: int = 10, points: int = 9, seed: int = 0, setup: str = DEFAULT_SETUP,
              setup_options=None, executor=None, workers: int | None = 1, confidence: float = 0.95) -> ValidationResult:
     """Run the controlled per-axis experiments of Fig. 1 against ``model``.
 

@@ -4,10 +4,11 @@ A setup factory is any callable ``factory(task, **options) -> Setup`` (``task`` 
 ``taskpose.tasks.Task``; a class whose ``__init__`` takes the task is one). The
 registry works as the estimators' does (``taskpose.estimators.base``):
 
-- built-in names, imported on first use: ``sim`` (the MuJoCo cells of the four
-  tasks, ``taskpose.sim.make_setup``), ``sim-ur5`` (those cells on the UR5 with the
-  version-2 parts, ``taskpose.sim.make_ur5_setup``) and ``scripted`` (``ScriptedSetup``, a cell
-  without physics);
+- built-in names, imported on first use: ``sim-ur5`` (:data:`DEFAULT_SETUP`: the MuJoCo cells
+  of the four tasks on the UR5 with the version-2 parts, ``taskpose.sim.make_ur5_setup``, the
+  cells the shipped task models come from), ``sim`` (the same cells on six slides and hinges
+  with the version-1 parts, ``taskpose.sim.make_setup``, the cells of the data shipped before)
+  and ``scripted`` (``ScriptedSetup``, a cell without physics);
 - names registered in this process (``register_setup``: tests, notebooks);
 - the entry-point group ``taskpose.setups`` of installed plugins (a real cell's
   package declares ``[project.entry-points."taskpose.setups"] ur5-lab =
@@ -25,9 +26,12 @@ from ..errors import InputError
 from ..plugins import entry_points, load_object
 from ..tasks import Task, load_task
 
-__all__ = ["ENTRY_POINT_GROUP", "make_setup", "setup_factory", "available_setups", "register_setup"]
+__all__ = ["ENTRY_POINT_GROUP", "DEFAULT_SETUP", "make_setup", "setup_factory", "available_setups",
+           "register_setup"]
 
 ENTRY_POINT_GROUP = "taskpose.setups"
+#: The cell every command uses unless told otherwise: the one the shipped task models come from.
+DEFAULT_SETUP = "sim-ur5"
 
 # The built-in cells, imported on first use (MuJoCo and OpenCV load slowly).
 _BUILTIN = {
@@ -79,14 +83,15 @@ def setup_factory(kind: str) -> Callable:
                      field="setup")
 
 
-def make_setup(task, kind: str = "sim", **options):
+def make_setup(task, kind: str = DEFAULT_SETUP, **options):
     """A cell for ``task`` (a ``Task``, a built-in task name or a task file): ``setup_factory(kind)(task, **options)``.
 
     Parameters
     ----------
     task : Task, name or path
-    kind : a registered name (``available_setups()``: ``sim``, ``scripted``, plugins) or ``module:factory``
-    **options : keyword arguments of the factory (``CellOptions`` for ``sim``)
+    kind : a registered name (``available_setups()``: ``sim-ur5``, ``sim``, ``scripted``, plugins) or
+        ``module:factory``
+    **options : keyword arguments of the factory (``CellOptions`` for ``sim-ur5`` and ``sim``)
 
     Returns
     -------

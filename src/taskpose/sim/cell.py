@@ -60,12 +60,12 @@ import numpy as np
 
 from .. import se3
 from ..errors import InputError
-from ..parts.catalog import DEFAULT_PART_VERSION, _check_version
+from ..parts.catalog import _check_version
 from ..setups.protocol import Check, StageOutcome
 from ..tasks import Task
 from .controllers import (CB3_CONTROL_RATE, JOINT_PROFILES, UR5_JOINT_ACCELERATION, UR5_JOINT_JERK,
                           UR5_JOINT_SPEED, SlidesArm, UR5Arm)
-from .model import ARMS, MARKER_ROI_UR5
+from .model import ARMS, MARKER_ROI_UR5, arm_parts_version
 from .physics import CellPhysics
 from .program import RobotProgram
 from .task_logic import InstalledByMarker, PlateInContainer
@@ -116,7 +116,8 @@ class CellOptions:
         calibrate and uses the true one) or "nominal" (the simulator's true transform)
     calibration_views, calibration_seed : the calibration's views and the seed of its waypoints
         and sensor noise (its own stream: the attempts' randomness is unchanged)
-    parts_version : the part's geometry (``taskpose.parts.part_spec``); the slides cell has version 1 only
+    parts_version : the part's geometry (``taskpose.parts.part_spec``); None: the arm's
+        (``model.arm_parts_version``: version 1 on the slides, the only one they have, version 2 on the UR5)
     """
 
     def __init__(self, *, release_height=None, drop_height=0.085, start_jitter=(0.0005, 0.0005, np.deg2rad(0.5)),
@@ -125,7 +126,7 @@ class CellOptions:
                  arm="slides", joint_speed=UR5_JOINT_SPEED, joint_acceleration=UR5_JOINT_ACCELERATION,
                  joint_profile="quintic", joint_jerk=UR5_JOINT_JERK, stop_at_force_limit=None,
                  force_noise=True, hand_eye="calibrated", calibration_views=15, calibration_seed=0,
-                 parts_version=DEFAULT_PART_VERSION):
+                 parts_version=None):
         self.release_height = release_height  # None: the cell's own (program.RobotProgram)
         self.drop_height = drop_height
         self.start_jitter = np.asarray(start_jitter, dtype=np.float64)
@@ -164,7 +165,7 @@ class CellOptions:
         self.hand_eye = hand_eye
         self.calibration_views = int(calibration_views)
         self.calibration_seed = int(calibration_seed)
-        self.parts_version = _check_version(parts_version)
+        self.parts_version = _check_version(arm_parts_version(arm, parts_version))
 
 
 class MujocoCell:

@@ -244,13 +244,14 @@ def _stl_bytes(mesh) -> bytes:
 
 
 def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides",
-              parts_version: int = DEFAULT_PART_VERSION) -> tuple[str, dict]:
+              parts_version: int | None = None) -> tuple[str, dict]:
     """MJCF text of the cell for ``part`` and its asset files (name -> bytes).
 
     ``arm``: ``"slides"`` (six slides and hinges fixed to the world, the cell the shipped data
     were sampled on) or ``"ur5"`` (:mod:`taskpose.sim.ur5`'s UR5 at ``layout.arm_base``, the
     gripper on its flange, a ``home`` keyframe); see :data:`ARMS`. ``parts_version``: the part's
-    geometry (``taskpose.parts.part_spec``; version 2's features collide with the gripper).
+    geometry (``taskpose.parts.part_spec``; version 2's features collide with the gripper; None:
+    :func:`arm_parts_version`).
     """
     if arm not in ARMS:
         raise ValueError(f"arm must be one of {ARMS}, got {arm!r}")
@@ -259,6 +260,7 @@ def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides",
     from ..setups.marker import MarkerSpec, marker_image, texture_side
 
     layout = layout or cell_layout(part, arm)
+    parts_version = arm_parts_version(arm, parts_version)
     s = part_spec(part, parts_version)
     design = finger_design(part, arm)
     f = finger_spec(part, design)
@@ -474,12 +476,21 @@ def _quat_about_x(angle):
     return np.array([np.cos(angle / 2), np.sin(angle / 2), 0.0, 0.0])
 
 
+def arm_parts_version(arm: str, parts_version: int | None = None) -> int:
+    """The parts version of a cell on ``arm``: ``parts_version``, or when None the arm's own (the
+    slides: version 1, the only one they have; the UR5: ``DEFAULT_PART_VERSION``)."""
+    if parts_version is None:
+        return 1 if arm == "slides" else DEFAULT_PART_VERSION
+    return parts_version
+
+
 @lru_cache(maxsize=None)
-def compile_model(part: str, arm: str = "slides", parts_version: int = DEFAULT_PART_VERSION):
-    """The compiled ``mujoco.MjModel`` of ``part``'s cell with ``arm`` (cached per process)."""
+def compile_model(part: str, arm: str = "slides", parts_version: int | None = None):
+    """The compiled ``mujoco.MjModel`` of ``part``'s cell with ``arm`` (cached per process;
+    ``parts_version`` None: :func:`arm_parts_version`)."""
     import mujoco
 
-    xml, files = build_xml(part, arm=arm, parts_version=parts_version)
+    xml, files = build_xml(part, arm=arm, parts_version=arm_parts_version(arm, parts_version))
     return mujoco.MjModel.from_xml_string(xml, files)
 
 
