@@ -10,7 +10,7 @@ from taskpose.cli import main
 from taskpose.dataset import load_dataset
 from taskpose.dataset.build import build_dataset, render_image
 from taskpose.dataset.noise import StereoNoise
-from taskpose.parts import part_mesh
+from taskpose.parts import DEFAULT_PART_VERSION, part_mesh
 from taskpose.tasks import load_task
 
 NOISELESS = StereoNoise(subpixel=0.0, dropout=0.0, edge_width_px=0, shadow=False, grazing_start_deg=89.0,
@@ -268,7 +268,7 @@ def test_parts_version_2_is_recorded_and_used_for_models_scenes_and_symmetries(v
 
     info = json.loads((v2 / "dataset_info.json").read_text())
     assert info["parts_version"] == 2 and info["config"]["parts_version"] == 2
-    assert dataset_parts_version(v2) == 2 and dataset_parts_version(clean) == 1
+    assert dataset_parts_version(v2) == 2 and dataset_parts_version(clean) == DEFAULT_PART_VERSION == 2
     ds = load_dataset(v2)
     # the models are version 2's meshes (the features add volume; the faceplate is unchanged)
     for obj_id, name in ((1, "motor_cap_1"), (4, PART)):
@@ -318,6 +318,7 @@ def test_parts_version_must_match_to_resume_and_old_builds_are_version_1(clean, 
     out = tmp_path / "old"
     shutil.copytree(clean, out)
     # a build made before versions existed: no parts_version anywhere; it is version 1 and is reused
+    # by a version-1 build
     for f in (out / "dataset_info.json", out / ".build" / "config.json"):
         doc = json.loads(f.read_text())
         doc.pop("parts_version", None)
@@ -327,7 +328,7 @@ def test_parts_version_must_match_to_resume_and_old_builds_are_version_1(clean, 
     messages = []
     kw = dict(images_per_setting=1, seed=5, workers=1, parts=[PART, "motor_cap_1"], model_views=6,
               noise=NOISELESS, task_models=task_models, progress=False)
-    build_dataset(out, log=messages.append, **kw)
+    build_dataset(out, log=messages.append, parts_version=1, **kw)
     assert "reusing" in messages[0]
     (out / "dataset_info.json").unlink()
     with pytest.raises(InputError, match="another configuration"):

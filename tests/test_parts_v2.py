@@ -2,8 +2,8 @@
 
 What is checked, part by part (motor cap 1, motor frame, motor cap 2):
 
-- version 1 is today's geometry, byte for byte (hashes of the mesh arrays taken before version 2
-  existed), and the default;
+- version 1 is the earlier geometry, byte for byte (hashes of the mesh arrays taken before version 2
+  existed), and version 2 the default;
 - version 2's meshes are watertight single solids that contain version 1's (nothing removed) and
   whose specification differs only in ``features``;
 - the dataset's symmetry finder (``dataset.models.discrete_symmetries``) finds none at the dataset's
@@ -100,11 +100,11 @@ def _mesh_of(solid):
 # --- version 1 unchanged, API -------------------------------------------------------------------------
 
 @pytest.mark.parametrize("name", PART_NAMES)
-def test_version_1_is_todays_geometry_and_the_default(name):
-    assert DEFAULT_PART_VERSION == 1
+def test_version_1_is_the_earlier_geometry_and_version_2_the_default(name):
+    assert DEFAULT_PART_VERSION == 2
     assert _digest(part_mesh(name, 1)) == V1_SHA256[name]
-    assert _digest(part_mesh(name)) == V1_SHA256[name]
-    assert part_spec(name) is part_spec(name, 1)
+    assert _digest(part_mesh(name)) == _digest(part_mesh(name, 2))
+    assert part_spec(name) is part_spec(name, 2)
     assert getattr(part_spec(name, 1), "features", ()) == ()
 
 
