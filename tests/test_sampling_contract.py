@@ -118,3 +118,23 @@ def test_a_setup_cache_builds_once_per_key_and_travels_as_the_receivers_own(monk
     # pickled (to a worker), the cache arrives as that process's worker cache, without the parent's cells
     received = pickle.loads(pickle.dumps(cache))
     assert received is runner.worker_setups() and received is not cache
+
+
+def test_a_cell_taught_once_teaches_every_run_alike():
+    """``teach_seed`` (setups.protocol): without it each run's seed gives its own teaching (the
+    marker's noise); with it every run gets that seed's teaching, whatever its own seed."""
+    setup = make_setup("task1", "scripted", marker_noise=(0.0005, 0.002))
+    assert getattr(setup, "teach_seed", None) is None
+    assert not np.allclose(teach(setup, 1), teach(setup, 2), rtol=0, atol=1e-12)
+    expected = teach(setup, 7)
+    setup.teach_seed = 7
+    for seed in (1, 2, 7):
+        assert np.array_equal(teach(setup, seed), expected)
+
+
+def test_the_ur5_cell_is_taught_once_the_slides_per_run():
+    from taskpose.sim import make_setup as make_cell
+
+    assert make_cell(load_task("task4"), arm="ur5", render=False).teach_seed == 0
+    assert make_cell(load_task("task4"), arm="ur5", render=False, teach_seed=3).teach_seed == 3
+    assert make_cell(load_task("task4"), render=False).teach_seed is None

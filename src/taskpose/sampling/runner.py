@@ -144,7 +144,14 @@ def run_jobs(executor, jobs, remaining=None, setups: SetupCache | None = None):
 
 
 def teach(setup: Setup, seed: int) -> np.ndarray:
-    """T_marker_grasp for a run seeded ``seed`` (``teach_marker_grasp`` on its own random streams)."""
+    """T_marker_grasp for a run seeded ``seed`` (``teach_marker_grasp`` on its own random streams).
+
+    A cell taught once for all its runs declares ``teach_seed`` (``setups.protocol``): its teaching
+    is then that seed's, whatever the run's, so that the samples, the validations and the executed
+    estimates of the cell share one taught grasp, as on a real cell.
+    """
+    own = getattr(setup, "teach_seed", None)
+    seed = int(seed if own is None else own)
     for k in range(_TEACH_TRIES):
         try:
             return teach_marker_grasp(setup, item_rng(seed, TEACH_INDEX + k))

@@ -26,6 +26,10 @@ it detects the marker (T_world_marker = FK · hand_eye · T_sensor_marker) and
 asks for the hand-guided canonical grasp, ``teach_canonical_grasp()``,
 giving ``T_marker_grasp = inv(T_world_marker) @ T_world_grasp``. The
 procedure stores it in the sample log, so a resumed run does not re-teach.
+A cell may declare an int ``teach_seed``: it is then taught with that seed
+in every run (its samples, validations and executions share one teaching,
+whose error, a systematic offset of every grasp, is the cell's, as on a real
+cell taught once); without it, each run teaches on its own seed.
 
 Frames and units follow DESIGN.md: ``T_a_b`` is the (4, 4) float64 pose of
 frame b in frame a, metres, newtons. Forces are the norm ‖F‖ of the external

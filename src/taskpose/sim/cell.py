@@ -79,7 +79,8 @@ VERSION = "2"
 #: detected in a window of the D415 image (``model.MARKER_ROI_UR5``); (5) its fingers and release
 #: heights calibrated to Table 1 (``taskpose.sim.calibration``), and the stop at the force
 #: limit (``CellOptions.stop_at_force_limit``: a failing stage's force is its peak up to the stop);
-#: (6) version 2's parts with their fixing lugs (``taskpose.parts.catalog``).
+#: (6) version 2's parts with their fixing lugs (``taskpose.parts.catalog``), and one teaching for
+#: every run (``CellOptions.teach_seed``).
 UR5_CELL_VERSION = "6"
 
 
@@ -116,6 +117,11 @@ class CellOptions:
         calibrate and uses the true one) or "nominal" (the simulator's true transform)
     calibration_views, calibration_seed : the calibration's views and the seed of its waypoints
         and sensor noise (its own stream: the attempts' randomness is unchanged)
+    teach_seed : the seed every run teaches the canonical grasp with (``setups.protocol``); None:
+        the arm's default, 0 on the UR5 (a cell taught once: its samples, validations and
+        executions share one taught grasp and so one teaching error, 0.2-0.3 degrees of tilt
+        from the D415, half of Task 1's ry limit), the run's own seed on the slides (as their
+        shipped data were made)
     parts_version : the part's geometry (``taskpose.parts.part_spec``); the slides cell has version 1 only
     """
 
@@ -125,7 +131,7 @@ class CellOptions:
                  arm="slides", joint_speed=UR5_JOINT_SPEED, joint_acceleration=UR5_JOINT_ACCELERATION,
                  joint_profile="quintic", joint_jerk=UR5_JOINT_JERK, stop_at_force_limit=None,
                  force_noise=True, hand_eye="calibrated", calibration_views=15, calibration_seed=0,
-                 parts_version=DEFAULT_PART_VERSION):
+                 parts_version=DEFAULT_PART_VERSION, teach_seed=None):
         self.release_height = release_height  # None: the cell's own (program.RobotProgram)
         self.drop_height = drop_height
         self.start_jitter = np.asarray(start_jitter, dtype=np.float64)
@@ -165,6 +171,7 @@ class CellOptions:
         self.calibration_views = int(calibration_views)
         self.calibration_seed = int(calibration_seed)
         self.parts_version = _check_version(parts_version)
+        self.teach_seed = (0 if arm == "ur5" else None) if teach_seed is None else int(teach_seed)
 
 
 class MujocoCell:
@@ -186,6 +193,7 @@ class MujocoCell:
     hand_eye_true : (4, 4) float, the camera's true ``T_effector_sensor``
     hand_eye : (4, 4) float, the ``T_effector_sensor`` the chain uses (the calibrated one on the UR5)
     calibration : handeye.HandEyeCalibration or None, the cell's own calibration
+    teach_seed : int or None, the seed of the cell's one teaching (``CellOptions.teach_seed``)
     K : (3, 3) float, the camera's intrinsics; K_marker : those of the marker's window
     marker : setups.marker.MarkerSpec, the part's ArUco marker
     T_model_marker, T_effector_tcp, T_world_target, install_goal : (4, 4) float, the chain's frames
@@ -198,6 +206,7 @@ class MujocoCell:
         self.task = task
         self.part = task.part
         self.options = o = options or CellOptions(**kwargs)
+        self.teach_seed = o.teach_seed  # None: each run teaches on its own seed (setups.protocol)
         self.physics = CellPhysics(self.part, arm=o.arm, parts_version=o.parts_version, pixel_noise=o.pixel_noise)
         if o.arm != "slides":
             self.version = f"{UR5_CELL_VERSION}-{o.arm}-parts{o.parts_version}"
