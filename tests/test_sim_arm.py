@@ -53,7 +53,7 @@ def _grasp(cell, T_mg, theta, seed=5):
 def test_ur5_cell_compiles_with_the_gripper_on_the_flange(name):
     cell = make_setup(load_task(name), arm="ur5", render=False)
     m, d = cell.model, cell.data
-    assert isinstance(cell, Setup) and cell.version == "5-ur5-parts1"
+    assert isinstance(cell, Setup) and cell.version == "6-ur5-parts1"
     # the UR5's joints, no slides; the hand inside the flange body, carried by gravity compensation
     for n in ur5.UR5.joint_names:
         assert m.joint(f"ur5_{n}_joint").type == mujoco.mjtJoint.mjJNT_HINGE

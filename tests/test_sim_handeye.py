@@ -225,7 +225,7 @@ def test_the_version_2_parts_collide_with_the_gripper():
     from taskpose.sim.cell import CellOptions, MujocoCell
 
     cell = MujocoCell(load_task("task2"), CellOptions(arm="ur5", render=False, parts_version=2))
-    assert cell.version == "5-ur5-parts2"
+    assert cell.version == "6-ur5-parts2"
     n_features = sum(p.role == "feature" for p in part_collision("motor_frame", 2))
     roles = cell.physics.geom_roles
     assert sum(r == "part:feature" for r in roles) == n_features > 0
