@@ -59,7 +59,7 @@ touch neither the start stand's rails nor the block (below 13 degrees of tilt). 
   18 mm, 14 mm high, a hexagonal plug on top, 18 mm in all): real end shields have
   the grease inlet and outlet on opposite sides of the bearing; two *fixing lugs*
   (20 x 14 mm, 12 mm beyond the flange) at x = 8-28 mm on either side. The two sides
-  nearly balance about the closing axis x: the centre of mass moves 0.33 mm in y
+  nearly balance about the closing axis x: the centre of mass moves 0.34 mm in y
   (about 1 mN m of gravity torque against the swivel domes' 50 mN m).
 - motor frame, the stator frame end of a cast-iron IEC motor: on the +y side a
   *terminal box* (44 x 23 mm, 22 mm high) with its lid (48 x 27 x 3 mm,
@@ -81,8 +81,8 @@ touch neither the start stand's rails nor the block (below 13 degrees of tilt). 
   left (version 1's bolt circle made the cap nearly round for the estimators:
   30 and 60 degree confusions), and no half turn.
 
-Version 2 is heavier (cap 1 +13 %, frame +13 %, cap 2 +9 %; the features are
-solid) and its centre of mass moves towards +y (frame 2.8 mm, cap 2 0.8 mm), held
+Version 2 is heavier (cap 1 +12 %, frame +13 %, cap 2 +9 %; the features are
+solid) and its centre of mass moves towards +y (frame 3.0 mm, cap 2 1.1 mm), held
 by the flat pads' friction; the cells' inertias follow from :func:`part_mesh`.
 
 All dimensions are metres; :func:`export_ply` writes millimetres (BOP units).
