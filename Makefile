@@ -33,7 +33,8 @@ test-all: $(STAMP)
 	bash scripts/system-deps.sh $(TEST_DEBS)
 	$(BIN)/python -m pytest -q
 
-# Regenerate the shipped task models: 3,300 simulated samples per task, then the fit (about 20 min on 2 cores).
+# Regenerate the shipped task models: 3,300 simulated samples per task, both fits and their
+# validations (about 1.5 hours on 2 cores; resumable).
 task-models: $(STAMP)
 	bash scripts/make_task_models.sh 3300
 
