@@ -148,15 +148,23 @@ def test_validation_csv_round_trip_and_version(tmp_path):
     _refused_as_newer(lambda: read_validation_meta(path), path)
 
 
-def test_shipped_validation_files_without_a_format_line_still_read():
+def test_validation_files_without_a_format_line_still_read(tmp_path):
+    """The shipped files carry their format line; a file written before validation.csv had one
+    (the shipped files of earlier releases: the same file without that line) still reads."""
     from taskpose.evaluation.figures import read_controlled
     from taskpose.sampling.validation_file import read_validation_meta
 
     files = sorted(SHIPPED.glob("task*_validation.csv"))
     assert files
     for path in files:
-        assert "format" not in read_validation_meta(path)  # written before validation.csv had a version
-        assert set(read_controlled(path)) == {"tx", "ty", "tz", "rx", "ry", "rz"}
+        assert read_validation_meta(path)["format"] == "taskpose-validation 1"
+        old = tmp_path / path.name
+        old.write_text("".join(line for line in path.read_text().splitlines(keepends=True)
+                               if not line.startswith("# format:")))
+        assert "format" not in read_validation_meta(old)
+        assert set(read_controlled(old)) == {"tx", "ty", "tz", "rx", "ry", "rz"}
+        a, b = read_controlled(old), read_controlled(path)
+        assert all(np.array_equal(x, y) for axis in a for x, y in zip(a[axis], b[axis]))
 
 
 # ---------------------------------------------------------------------------------------------- sample log, samples
