@@ -11,7 +11,7 @@ which and why; inside the limits, where a side fails is what the physics gives
 (the table reports it as a fraction of the limit).
 
 Each entry says which side it sets. The slides cell keeps the default designs
-(``taskpose.parts.gripper``) and ``program.RELEASE_HEIGHT``, so its shipped data
+(``taskpose.parts.gripper``) and ``program.RELEASE_HEIGHT``, so its earlier shipped data
 stay reproducible.
 """
 from __future__ import annotations

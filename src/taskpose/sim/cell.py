@@ -101,7 +101,7 @@ class CellOptions:
     pad_friction_spread, metal_friction_spread, grip_spread : half ranges of the relative factors
     repeatability : m, standard deviation per axis of every commanded waypoint (None: the arm's,
         module docstring)
-    arm : "slides" (the default: six slides and hinges, the cell the shipped data come from) or
+    arm : "slides" (the default: six slides and hinges, the cell the earlier shipped data came from) or
         "ur5" (the paper's UR5, module docstring)
     joint_speed, joint_acceleration : rad/s, rad/s², caps of every move of the UR5
     joint_profile : the UR5's moves: "quintic" (the default) or "double_s", the jerk-limited
@@ -111,7 +111,7 @@ class CellOptions:
     stop_at_force_limit : whether the program stops a stage once its force passed the task's limit
         (``program.RobotProgram.stop_forces``: the attempt's outcome and reason are the same, the
         failing stage reports its peak up to the stop); None: the arm's default, on for the UR5,
-        off for the slides (whose logged forces are the shipped data's)
+        off for the slides (whose logged forces are the earlier shipped data's)
     hand_eye : UR5: "calibrated" (the chain uses the transform the cell's chessboard calibration
         finds, ``MujocoCell.calibrate_hand_eye``; a cell without rendering has no camera to
         calibrate and uses the true one) or "nominal" (the simulator's true transform)
@@ -121,7 +121,7 @@ class CellOptions:
         the arm's default, 0 on the UR5 (a cell taught once: its samples, validations and
         executions share one taught grasp and so one teaching error, 0.2-0.3 degrees of tilt
         from the D415, half of Task 1's ry limit), the run's own seed on the slides (as their
-        shipped data were made)
+        earlier shipped data were made)
     parts_version : the part's geometry (``taskpose.parts.part_spec``); None: the arm's
         (``model.arm_parts_version``: version 1 on the slides, the only one they have, version 2 on the UR5)
     """

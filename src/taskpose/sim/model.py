@@ -21,8 +21,8 @@ the slides: the UR5 of :mod:`taskpose.sim.ur5` (position servos with gravity
 feed-forward, ``jointactuatorfrc`` torque sensors) with its base at
 ``CellLayout.arm_base``, the hand inside its flange body (``ur5_wrist_3_link``,
 at ``tool0``, gravity compensated like the arm), and a ``home`` keyframe. The
-default (``arm="slides"``) is the model the shipped data were sampled on,
-unchanged.
+default (``arm="slides"``) is the model the earlier shipped data were sampled on,
+unchanged; the shipped task models now come from the UR5 cell.
 """
 from __future__ import annotations
 
@@ -247,7 +247,7 @@ def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides",
               parts_version: int | None = None) -> tuple[str, dict]:
     """MJCF text of the cell for ``part`` and its asset files (name -> bytes).
 
-    ``arm``: ``"slides"`` (six slides and hinges fixed to the world, the cell the shipped data
+    ``arm``: ``"slides"`` (six slides and hinges fixed to the world, the cell the earlier shipped data
     were sampled on) or ``"ur5"`` (:mod:`taskpose.sim.ur5`'s UR5 at ``layout.arm_base``, the
     gripper on its flange, a ``home`` keyframe); see :data:`ARMS`. ``parts_version``: the part's
     geometry (``taskpose.parts.part_spec``; version 2's features collide with the gripper; None:
@@ -292,7 +292,7 @@ def build_xml(part: str, layout: CellLayout | None = None, arm: str = "slides",
     part_geoms += [f'<geom name="foot_{k}" type="sphere" size="{_FOOT_R}" pos="{_fmt(p)}" contype="{ENV}" '
                    f'conaffinity="{ENV}" {col} solref="{_SOLREF_HARD}" solimp="{_SOLIMP_HARD}" '
                    'friction="0.25 0.005 0.0001" density="0" priority="1"/>' for k, p in enumerate(feet)]
-    # the slides cell keeps its nominal plate (the shipped data were sampled with it; its black
+    # the slides cell keeps its nominal plate (the earlier shipped data were sampled with it; its black
     # square is 0.18 % small, a 0.18 mm depth bias at 0.1 m); the UR5 cell's is exact
     half_tex = 0.5 * (texture_side(spec, tex_px) if arm == "ur5" else texture_side(spec))
     mass = part_mass(part, parts_version)
